@@ -1,0 +1,50 @@
+# depthkey — two commands for a newcomer: `make demo` and `make test`.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+DEMO_PLATE := samples/studio.1001.exr
+DEMO_OUT   := out/demo
+
+.PHONY: demo test bench install install-test sample addon clean help
+
+help:
+	@echo "make demo    - create .venv, install depthkey, process the sample plate into $(DEMO_OUT)/"
+	@echo "make test    - install the test extras (incl. Blender's bpy module) and run the whole suite"
+	@echo "make bench   - run the benchmarks, results in benchmarks/results/"
+	@echo "make sample  - re-render the sample plate with Blender (bpy) and the ToF simulator"
+
+$(VENV)/.created:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade "pip>=23.2"
+	@touch $@
+
+$(VENV)/.core: $(VENV)/.created pyproject.toml
+	$(PIP) install --quiet -e .
+	@touch $@
+
+$(VENV)/.test: $(VENV)/.created pyproject.toml
+	$(PIP) install --quiet -e ".[test]"
+	@touch $@ $(VENV)/.core
+
+install: $(VENV)/.core
+install-test: $(VENV)/.test
+
+demo: $(VENV)/.core
+	@mkdir -p $(DEMO_OUT)
+	$(VENV)/bin/depthkey info $(DEMO_PLATE)
+	$(VENV)/bin/depthkey process $(DEMO_PLATE) -o $(DEMO_OUT)/studio.1001.depthkey.exr \
+		--near 0.5 --far 2.3 --preview $(DEMO_OUT)/studio.1001.preview.png
+	@echo "demo results are in $(abspath $(DEMO_OUT))/ (open the preview PNG: RGB | upscaled depth | key)"
+
+test: $(VENV)/.test
+	$(PY) -m pytest -q
+
+bench: $(VENV)/.test
+	$(VENV)/bin/depthkey bench
+
+sample: $(VENV)/.test
+	$(PY) samples/make_sample.py --out samples
+
+clean:
+	rm -rf out .pytest_cache

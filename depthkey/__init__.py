@@ -1,0 +1,47 @@
+"""depthkey: depth keying for RGBD cine plates.
+
+ToF depth from a monocular RGBD camera is registered to the RGB raster, upscaled with RGB
+superpixels (Hach et al. 2016) and turned into hard depth keys, depth layers and deep EXRs.
+The public API is declared here; the core never imports Blender's ``bpy``.
+"""
+
+__version__ = "0.1.0"
+
+from .calib import Calibration, load_calibration
+from .errors import (
+    CalibrationError,
+    ColorEncodingError,
+    DepthKeyError,
+    MissingDependencyError,
+    OutputError,
+    ParameterError,
+    PlateError,
+)
+from .key import key_depth
+from .pipeline import FrameResult, ProcessConfig, process_file, process_plate
+from .plate import Plate, read_plate, write_plate, write_result
+from .register import Registration, register_depth
+
+__all__ = [
+    "__version__",
+    "Calibration",
+    "load_calibration",
+    "DepthKeyError",
+    "PlateError",
+    "CalibrationError",
+    "ColorEncodingError",
+    "ParameterError",
+    "MissingDependencyError",
+    "OutputError",
+    "key_depth",
+    "Plate",
+    "read_plate",
+    "write_plate",
+    "write_result",
+    "Registration",
+    "register_depth",
+    "ProcessConfig",
+    "FrameResult",
+    "process_plate",
+    "process_file",
+]

@@ -1,0 +1,83 @@
+"""File-boundary helpers shared by every writer: atomic output and OpenImageIO errors."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from typing import Iterator
+
+from .errors import OutputError
+
+__all__ = ["atomic_output", "check_writable"]
+
+
+def check_writable(path: str | os.PathLike) -> str:
+    """Return the absolute output path, or raise :class:`OutputError` if its folder is unusable."""
+    path = os.path.abspath(os.fspath(path))
+    folder = os.path.dirname(path)
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: output folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: output folder {folder} is not writable")
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: output path is a folder, expected a file name")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[str]:
+    """Yield a temporary file name in the target folder; rename it onto ``path`` on success.
+
+    The temporary name keeps the extension of ``path`` (OpenImageIO picks the format by it).
+    On any exception the temporary file is removed and no partial output is left behind.
+    """
+    final = check_writable(path)
+    folder, base = os.path.split(final)
+    stem, ext = os.path.splitext(base)
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual permissions
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+_STDERR_LOCK = __import__("threading").Lock()
+
+
+@contextlib.contextmanager
+def captured_stderr() -> Iterator[list]:
+    """Capture what C libraries print on file descriptor 2 (OpenEXR prints decode errors there).
+
+    Yields a list that holds the captured text (one string) once the block ends, so the caller
+    can fold it into its own one-line error instead of letting it reach the user's terminal.
+    """
+    import sys
+
+    box: list = []
+    with _STDERR_LOCK:
+        try:
+            sys.stderr.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+        try:
+            saved = os.dup(2)
+        except OSError:  # no fd 2 (embedded interpreters): nothing to capture
+            yield box
+            return
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield box
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                tmp.seek(0)
+                box.append(tmp.read().decode("utf-8", "replace"))

@@ -1,0 +1,122 @@
+"""The ``depthkey`` command line.
+
+Every failure on bad input prints one line ``depthkey: error: ...`` to stderr and exits
+non-zero; no traceback reaches the user unless ``--debug`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+
+from . import __version__
+from .errors import DepthKeyError
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_INTERNAL = 70
+
+
+def _cmd_info(args) -> int:
+    from .plate import read_plate
+
+    plate = read_plate(args.plate, calibration=args.calibration)
+    (W, H), (w, h) = plate.rgb_size, plate.tof_size
+    valid = plate.valid
+    print(f"plate:        {os.path.abspath(args.plate)}")
+    print(f"layout:       {plate.layout}")
+    print(f"rgb raster:   {W}x{H}" + (" + alpha" if plate.alpha is not None else ""))
+    print(f"tof raster:   {w}x{h} ({int(valid.sum())} of {w * h} samples valid)")
+    if valid.any():
+        d = plate.depth[valid]
+        print(f"depth range:  {d.min():.3f} .. {d.max():.3f} m (median {float(__import__('numpy').median(d)):.3f} m)")
+    extras = [n for n, a in (("confidence", plate.confidence), ("amplitude", plate.amplitude)) if a is not None]
+    if extras:
+        print(f"tof channels: Z, {', '.join(extras)}")
+    print(f"encoding:     {plate.color_encoding}")
+    if plate.frame is not None:
+        print(f"frame:        {plate.frame}")
+    if plate.timecode:
+        print(f"timecode:     {plate.timecode}" + (f" @ {plate.fps:g} fps" if plate.fps else ""))
+    if plate.ground_truth:
+        print(f"ground truth: {', '.join(plate.ground_truth)}")
+    print("calibration:  " + plate.calib.describe().replace("\n", "\n              "))
+    return 0
+
+
+def _cmd_process(args) -> int:
+    from .pipeline import ProcessConfig, process_file
+
+    config = ProcessConfig(method=args.method, near=args.near, far=args.far, softness=args.softness, invert=args.invert)
+    written = process_file(args.plate, args.output, config, calibration=args.calibration, preview=args.preview)
+    for kind, path in written.items():
+        print(f"wrote {kind}: {path}")
+    return 0
+
+
+def _metres(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres (a number), found {text!r}") from None
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="depthkey",
+        description="Depth keying for RGBD cine plates: ToF depth upscaled to the RGB raster, hard depth keys.",
+    )
+    parser.add_argument("--version", action="version", version=f"depthkey {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show Python tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("info", help="describe a plate: parts, rasters, calibration, encoding",
+                       description="Print what a plate holds: parts, rasters, calibration and colour encoding.")
+    p.add_argument("plate", help="plate EXR (plate format v1, or Nuke/Blender multilayer with depth)")
+    p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("process", help="register, upscale and key a plate",
+                       description="Register the ToF depth to the RGB raster, upscale it and pull a depth key. "
+                                   "Writes one multilayer EXR: R,G,B (scene-linear Rec.709), depth.Z (metres) and key.A.")
+    p.add_argument("plate", help="plate EXR")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.exr", help="result EXR to write")
+    p.add_argument("--method", default="bicubic", help="upscaling method (default: bicubic)")
+    p.add_argument("--near", type=_metres, metavar="M", help="near end of the key in metres")
+    p.add_argument("--far", type=_metres, metavar="M", help="far end of the key in metres")
+    p.add_argument("--softness", type=_metres, default=0.0, metavar="M", help="key falloff in metres (default 0: hard)")
+    p.add_argument("--invert", action="store_true", help="invert the key")
+    p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
+    p.add_argument("--preview", metavar="PNG", help="also write a side-by-side preview (RGB | depth | key)")
+    p.set_defaults(func=_cmd_process)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except DepthKeyError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"depthkey: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("depthkey: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the CLI must never show a traceback by default
+        if args.debug:
+            traceback.print_exc()
+        print(f"depthkey: internal error: {type(exc).__name__}: {exc} (run with --debug for details)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
