@@ -70,7 +70,7 @@ def _as_matrix(value: Any, shape: tuple, name: str, where: str) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Calibration:
     """Geometry that maps the ToF raster onto the RGB raster.
 
@@ -98,6 +98,19 @@ class Calibration:
     rgb_distortion: np.ndarray | None = None
     rgb_from_tof: np.ndarray | None = None
     source: str = field(default="default", compare=False)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Calibration):
+            return NotImplemented
+        if self.model != other.model:
+            return False
+        for attr, _shape in _KEYS.values():
+            a, b = getattr(self, attr), getattr(other, attr)
+            if (a is None) != (b is None) or (a is not None and not np.allclose(a, b, rtol=1e-6, atol=1e-9)):
+                return False
+        return True
+
+    __hash__ = None  # mutable numpy members
 
     # ------------------------------------------------------------------ construction
     @classmethod

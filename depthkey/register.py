@@ -229,7 +229,11 @@ def _zbuffer_keep(xs, ys, zs, valid, half_w, half_h, W, H, rel_tol):
 
 @njit(cache=True)
 def _gather_grid(xs, ys, zs, keep, w, h, sx, sy):
-    """Aligned grid: per cell the nearest kept sample (z-buffered), NaN where none."""
+    """Aligned grid: each cell takes the closest kept sample within one cell, NaN where none.
+
+    Samples of a two-lens rig do not fall one per cell (parallax, different focal lengths), so a
+    cell without a sample of its own borrows the closest one of its 3x3 neighbourhood.
+    """
     grid = np.full((h, w), np.nan, dtype=np.float32)
     best = np.full((h, w), np.inf)
     for i in range(xs.shape[0]):
@@ -237,14 +241,16 @@ def _gather_grid(xs, ys, zs, keep, w, h, sx, sy):
             continue
         gx = xs[i] / sx - 0.5
         gy = ys[i] / sy - 0.5
-        j = int(np.floor(gx + 0.5))
-        k = int(np.floor(gy + 0.5))
-        if j < 0 or j >= w or k < 0 or k >= h:
-            continue
-        d = (gx - j) ** 2 + (gy - k) ** 2
-        if d < best[k, j]:
-            best[k, j] = d
-            grid[k, j] = zs[i]
+        j0 = int(np.floor(gx + 0.5))
+        k0 = int(np.floor(gy + 0.5))
+        for k in range(k0 - 1, k0 + 2):
+            for j in range(j0 - 1, j0 + 2):
+                if j < 0 or j >= w or k < 0 or k >= h:
+                    continue
+                d = (gx - j) ** 2 + (gy - k) ** 2
+                if d < 1.0 and d < best[k, j]:
+                    best[k, j] = d
+                    grid[k, j] = zs[i]
     return grid
 
 

@@ -1,0 +1,115 @@
+import os
+import subprocess
+import sys
+
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+
+from conftest import step_scene
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "depthkey", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.mark.parametrize("args", [["--help"], ["info", "--help"], ["process", "--help"]])
+def test_help_everywhere(args):
+    r = run(*args)
+    assert r.returncode == 0 and "usage: depthkey" in r.stdout
+
+
+def test_no_command_prints_help():
+    r = run()
+    assert r.returncode == 2 and "COMMAND" in r.stdout
+
+
+def test_info(independent_plate):
+    hm = np.diag([12, 12, 1]).astype(np.float32)
+    path = independent_plate(rgb_extra={"depthkey:colorEncoding": "srgb", "depthkey:frame": 1001},
+                             depth_extra={"depthkey:homography": hm})
+    r = run("info", path)
+    assert r.returncode == 0, r.stderr
+    assert "rgb raster:   192x108" in r.stdout
+    assert "tof raster:   16x9 (144 of 144 samples valid)" in r.stdout
+    assert "encoding:     srgb" in r.stdout and "model: homography" in r.stdout and "frame:        1001" in r.stdout
+
+
+def test_process_writes_depth_and_key(independent_plate, tmp_path):
+    path = independent_plate()
+    out = tmp_path / "out" / "res.exr"
+    out.parent.mkdir()
+    r = run("process", path, "-o", out, "--near", "0.5", "--far", "2", "--preview", tmp_path / "out" / "p.png")
+    assert r.returncode == 0, r.stderr
+    assert "wrote exr:" in r.stdout and "wrote preview:" in r.stdout
+    inp = oiio.ImageInput.open(str(out))
+    spec = inp.spec()
+    assert list(spec.channelnames) == ["R", "G", "B", "depth.Z", "key.A"]
+    px = inp.read_image(0, 0, 0, 5, "float")
+    inp.close()
+    rgb, _ = step_scene()
+    np.testing.assert_allclose(px[..., :3], rgb, atol=1e-3)
+    z, key = px[..., 3], px[..., 4]
+    assert abs(z[50, 10] - 1.0) < 1e-4 and abs(z[50, 180] - 3.0) < 1e-4
+    assert key[50, 10] == 1 and key[50, 180] == 0
+    assert set(np.unique(key)) <= {0.0, 1.0}
+    assert sorted(os.listdir(out.parent)) == ["p.png", "res.exr"]
+    png = oiio.ImageInput.open(str(tmp_path / "out" / "p.png"))
+    assert png.spec().width == 3 * 192  # RGB | depth | key
+    png.close()
+
+
+def _bad_plates(independent_plate, tmp_path):
+    rgb, z = step_scene()
+    good = independent_plate(name="good.exr")
+    data = open(good, "rb").read()
+    (tmp_path / "trunc.exr").write_bytes(data[: len(data) * 2 // 3])
+    (tmp_path / "corrupt.exr").write_bytes(b"v/1\x01" + bytes(range(256)) * 4)
+    return {
+        "missing": (tmp_path / "missing.exr", "file not found"),
+        "truncated": (tmp_path / "trunc.exr", "trunc.exr"),
+        "corrupt": (tmp_path / "corrupt.exr", "corrupt.exr"),
+        "no-rgb-part": (independent_plate(name="norgb.exr", drop=("rgb",)), "missing part 'rgb'"),
+        "no-depth-part": (independent_plate(name="nodepth.exr", drop=("depth",)), "missing part 'depth'"),
+        "no-Z": (independent_plate(name="noz.exr", drop=("Z",)), "missing channel 'Z'"),
+        "no-B": (independent_plate(name="nob.exr", drop=("B",)), "missing channel 'B'"),
+        "half-Z": (independent_plate(name="halfz.exr", z_type=np.float16), "must be float, found half"),
+        "uint-rgb": (independent_plate(name="uint.exr", rgb_type=np.uint32), "must be half or float, found uint"),
+        "all-invalid": (independent_plate(name="inv.exr", rgb=rgb, z=np.zeros_like(z)), "no valid sample"),
+        "calib-missing": (independent_plate(name="cm.exr", depth_extra={"depthkey:tofIntrinsics": np.eye(3, dtype=np.float32)}),
+                          "two-lens calibration is missing"),
+        "calib-singular": (independent_plate(name="cs.exr", depth_extra={"depthkey:homography": np.zeros((3, 3), np.float32)}),
+                           "singular"),
+        "encoding": (independent_plate(name="enc.exr", rgb_extra={"depthkey:colorEncoding": "redlog9"}), "redlog9"),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing", "truncated", "corrupt", "no-rgb-part", "no-depth-part", "no-Z", "no-B",
+                                  "half-Z", "uint-rgb", "all-invalid", "calib-missing", "calib-singular", "encoding"])
+@pytest.mark.parametrize("command", ["info", "process"])
+def test_bad_input_one_line_error_no_output(independent_plate, tmp_path, case, command):
+    path, match = _bad_plates(independent_plate, tmp_path)[case]
+    outdir = tmp_path / "results"
+    outdir.mkdir()
+    before = sorted(os.listdir(tmp_path))
+    args = ["info", path] if command == "info" else ["process", path, "-o", outdir / "r.exr", "--near", "1", "--far", "2"]
+    r = run(*args)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("depthkey: error: ")
+    assert os.path.basename(path) in lines[0] and match in lines[0]
+    assert "Traceback" not in r.stderr
+    assert os.listdir(outdir) == []
+    assert sorted(os.listdir(tmp_path)) == before  # inputs untouched, nothing added
+
+
+def test_bad_parameters_and_output(independent_plate, tmp_path):
+    path = independent_plate()
+    r = run("process", path, "-o", tmp_path / "r.exr", "--near", "2", "--far", "1")
+    assert r.returncode == 1 and "near must be less than far" in r.stderr
+    r = run("process", path, "-o", tmp_path / "nodir" / "r.exr")
+    assert r.returncode == 1 and "does not exist" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run("process", path, "-o", tmp_path / "r.exr", "--near", "abc", "--far", "1")
+    assert r.returncode == 2 and "expected metres" in r.stderr
+    assert not (tmp_path / "r.exr").exists()
