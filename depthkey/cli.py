@@ -56,6 +56,12 @@ def _cmd_process(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args.bench_args)
+
+
 def _metres(text: str) -> float:
     try:
         value = float(text)
@@ -92,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
     p.add_argument("--preview", metavar="PNG", help="also write a side-by-side preview (RGB | depth | key)")
     p.set_defaults(func=_cmd_process)
+
+    p = sub.add_parser("bench", help="run the benchmarks (results in benchmarks/results/)", add_help=False,
+                       description="Run the benchmarks; `depthkey bench --help` lists their options.")
+    p.add_argument("bench_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
