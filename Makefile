@@ -34,7 +34,7 @@ demo: $(VENV)/.core
 	@mkdir -p $(DEMO_OUT)
 	$(VENV)/bin/depthkey info $(DEMO_PLATE)
 	$(VENV)/bin/depthkey process $(DEMO_PLATE) -o $(DEMO_OUT)/studio.1001.depthkey.exr \
-		--near 0.5 --far 2.3 --preview $(DEMO_OUT)/studio.1001.preview.png
+		--near 1.2 --far 2.05 --preview $(DEMO_OUT)/studio.1001.preview.png
 	@echo "demo results are in $(abspath $(DEMO_OUT))/ (open the preview PNG: RGB | upscaled depth | key)"
 
 test: $(VENV)/.test

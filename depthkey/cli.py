@@ -108,7 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # the benchmark has its own parser; pass everything through
+        args = argparse.Namespace(func=_cmd_bench, bench_args=argv[1:], debug="--debug" in argv[1:])
+        if args.debug:
+            args.bench_args.remove("--debug")
+    else:
+        args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
