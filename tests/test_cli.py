@@ -113,3 +113,20 @@ def test_bad_parameters_and_output(independent_plate, tmp_path):
     r = run("process", path, "-o", tmp_path / "r.exr", "--near", "abc", "--far", "1")
     assert r.returncode == 2 and "expected metres" in r.stderr
     assert not (tmp_path / "r.exr").exists()
+
+
+def test_process_sample_plate_keys_the_actor(tmp_path):
+    """The demo command on the bundled 1080p sample: the key covers the actor's ground-truth mask."""
+    sample = os.path.join(os.path.dirname(__file__), "..", "samples", "studio.1001.exr")
+    out = tmp_path / "demo.exr"
+    r = run("process", sample, "-o", out, "--near", "1.2", "--far", "2.05")
+    assert r.returncode == 0, r.stderr
+    from depthkey import read_plate
+
+    gt = read_plate(sample).ground_truth["mask.actor"] > 0.5
+    inp = oiio.ImageInput.open(str(out))
+    assert (inp.spec().width, inp.spec().height) == (1920, 1080)
+    key = inp.read_image(0, 0, 4, 5, "float")[..., 0] > 0.5
+    inp.close()
+    iou = (key & gt).sum() / (key | gt).sum()
+    assert iou > 0.9, iou
