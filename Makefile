@@ -13,6 +13,7 @@ help:
 	@echo "make test    - install the test extras (incl. Blender's bpy module) and run the whole suite"
 	@echo "make bench   - run the benchmarks, results in benchmarks/results/"
 	@echo "make sample  - re-render the sample plate with Blender (bpy) and the ToF simulator"
+	@echo "make addon   - build the Blender extension zip into dist/ (bundles its wheels)"
 
 $(VENV)/.created:
 	$(PYTHON) -m venv $(VENV)
@@ -46,5 +47,8 @@ bench: $(VENV)/.test
 sample: $(VENV)/.test
 	$(PY) samples/make_sample.py --out samples
 
+addon: $(VENV)/.test
+	$(PY) blender_addon/build_extension.py --out-dir dist
+
 clean:
-	rm -rf out .pytest_cache
+	rm -rf out .pytest_cache build/addon dist

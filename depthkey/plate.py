@@ -628,6 +628,9 @@ def write_result(
         formats.append("float" if name.endswith((".Z", ".id")) else "half")
         arrays.append(_as_2d(f"layer {name!r}", arr, (H, W)))
     spec = _spec(W, H, names, "float", "result", compression, formats=formats)
+    # a single part carries no part name: Blender would take a named part for a render layer
+    # and split the RGB from the depth/key passes
+    spec.erase_attribute("name")
     spec.attribute("depthkey:version", FORMAT_VERSION)
     _set_meta(spec, frame=frame, timecode=timecode, fps=fps)
     for key, value in (attributes or {}).items():

@@ -1,0 +1,205 @@
+"""Headless render: process the plates of a frame range, feed the compositor, render, write the composite.
+
+With Blender::
+
+    blender -b scene.blend --python-exit-code 1 -P blender_addon/render.py -- \\
+        --plate shot.####.exr --frames 1001-1010 --out render.####.exr [--near 1.2 --far 2.05 ...]
+
+With the ``bpy`` module, from any Python that can import it (``python -m depthkey.blender_render``
+calls :func:`main`)::
+
+    main(["--scene", "scene.blend", "--plate", "shot.####.exr", "--frames", "1001-1010", "--out", "render.####.exr"])
+
+``####`` is the frame padded to 4 digits (one ``#`` per digit; ``%04d`` works too), as Blender and
+Nuke mean it. The scene's compositor must hold a depthkey result image (made by the add-on's
+Process Plate, or by ``samples/make_composite_blend.py``): each frame's result replaces it, and
+``--near``/``--far``/``--softness``/``--invert`` set every DK Depth Key group node. Exit status
+is 0 when every frame was written, 1 on any failure (one line on stderr, no traceback; ``--debug``
+shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import time
+import traceback
+
+try:
+    from . import compat, frames, results
+    from .core import CoreMissing, depthkey
+except ImportError:  # run as a script (blender -P render.py): load this folder as a private package
+    import importlib.util
+
+    _here = os.path.dirname(os.path.abspath(__file__))
+    _spec = importlib.util.spec_from_file_location(
+        "_depthkey_addon", os.path.join(_here, "__init__.py"), submodule_search_locations=[_here]
+    )
+    _pkg = importlib.util.module_from_spec(_spec)
+    sys.modules["_depthkey_addon"] = _pkg
+    _spec.loader.exec_module(_pkg)
+    from _depthkey_addon import compat, frames, results  # type: ignore[no-redef]
+    from _depthkey_addon.core import CoreMissing, depthkey  # type: ignore[no-redef]
+
+PROG = "depthkey render"
+
+
+class RenderError(Exception):
+    """A failure the user can act on; its message is printed as it is."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Process RGBD plates and render the scene's depthkey composite.")
+    p.add_argument("--scene", metavar="BLEND", help="the .blend to render (default: the one Blender has open)")
+    p.add_argument("--plate", required=True, metavar="PATTERN", help="plate file or pattern, e.g. shot.####.exr")
+    p.add_argument("--frames", metavar="LIST", help="e.g. 1001-1010, 1001-1010x2, 1001,1005 (default: the plate's frame, or the scene range)")
+    p.add_argument("--out", required=True, metavar="PATTERN", help="composite file pattern, e.g. render.####.exr")
+    p.add_argument("--work-dir", metavar="DIR", help="where the processed plates go (default: <out folder>/depthkey)")
+    p.add_argument("--method", default="bicubic", help="depth upscaler (default: bicubic)")
+    p.add_argument("--near", type=float, metavar="M", help="depth key near (metres): sets the result's key and every DK Depth Key node")
+    p.add_argument("--far", type=float, metavar="M", help="depth key far (metres)")
+    p.add_argument("--softness", type=float, metavar="M", help="depth key softness (metres)")
+    p.add_argument("--invert", action="store_true", help="invert the DK Depth Key nodes")
+    p.add_argument("--calibration", metavar="JSON", help="calibration overriding the plates'")
+    p.add_argument("--samples", type=int, metavar="N", help="override the render samples (Cycles / EEVEE)")
+    p.add_argument("--percentage", type=int, metavar="P", help="override the render resolution percentage")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    return p
+
+
+def _argv_from_sys() -> list[str]:
+    argv = sys.argv
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def _frames(args, scene) -> list[int | None]:
+    if args.frames:
+        return frames.parse_frames(args.frames)
+    if not frames.has_token(args.plate):
+        num = frames.split_numbered(args.plate)
+        return [int(num[1]) if num else scene.frame_current]
+    return list(range(scene.frame_start, scene.frame_end + 1, scene.frame_step))
+
+
+def _set_output_format(scene, out_pattern: str) -> None:
+    ext = os.path.splitext(out_pattern)[1].lower()
+    settings = scene.render.image_settings
+    if ext == ".exr":
+        if settings.file_format != "OPEN_EXR":
+            compat.set_exr(settings)
+    elif ext == ".png":
+        if hasattr(settings, "media_type"):
+            settings.media_type = "IMAGE"
+        settings.file_format = "PNG"
+    elif ext:
+        raise RenderError(f"--out {out_pattern}: write .exr or .png (found {ext})")
+    scene.render.use_file_extension = True
+
+
+def _feed(bpy, scene, result: str, args) -> None:
+    images = results.result_images()
+    if not images:
+        raise RenderError(
+            f"{bpy.data.filepath or 'the scene'}: no depthkey result image to feed (add one with the add-on's "
+            "Process Plate, or build the scene with samples/make_composite_blend.py)"
+        )
+    for image in images:
+        image.source = "FILE"
+        image.filepath = result
+        image.reload()
+    tree = compat.compositor_tree(scene)
+    if tree is None:
+        raise RenderError(f"{bpy.data.filepath or 'the scene'}: has no compositor node tree")
+    values = {"Near": args.near, "Far": args.far, "Softness": args.softness, "Invert": 1.0 if args.invert else None}
+    for node in tree.nodes:
+        group = getattr(node, "node_tree", None)
+        if group is not None and group.get("depthkey_spec") == "depth_key":
+            for name, value in values.items():
+                if value is not None:
+                    node.inputs[name].default_value = value
+    compat.enable_compositing(scene)
+
+
+def run(args) -> int:
+    import bpy
+
+    dk = depthkey()
+    if args.scene:
+        if not os.path.isfile(args.scene):
+            raise RenderError(f"{args.scene}: .blend not found")
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.scene))
+    scene = bpy.context.scene
+    if (args.near is None) != (args.far is None):
+        raise RenderError("--near and --far go together (metres)")
+    wanted = _frames(args, scene)
+    out_pattern = os.path.abspath(args.out)
+    if len(wanted) > 1 and "#" not in os.path.basename(out_pattern) and not frames.has_token(out_pattern):
+        raise RenderError(f"--out {args.out}: rendering {len(wanted)} frames needs a frame token (####)")
+    if frames.has_token(out_pattern) and "%" in os.path.basename(out_pattern):  # %04d -> #### for Blender
+        folder, name = os.path.split(out_pattern)
+        out_pattern = os.path.join(folder, re.sub(r"%0?(\d*)d", lambda m: "#" * int(m.group(1) or 1), name))
+    work = os.path.abspath(args.work_dir or os.path.join(os.path.dirname(out_pattern), "depthkey"))
+    os.makedirs(work, exist_ok=True)
+    os.makedirs(os.path.dirname(out_pattern), exist_ok=True)
+    _set_output_format(scene, out_pattern)
+    if args.samples is not None:
+        if scene.render.engine == "CYCLES":
+            scene.cycles.samples = args.samples
+        elif hasattr(scene, "eevee"):
+            scene.eevee.taa_render_samples = args.samples
+    if args.percentage is not None:
+        scene.render.resolution_percentage = args.percentage
+    config = dk.ProcessConfig(method=args.method, near=args.near, far=args.far, softness=args.softness or 0.0,
+                              invert=args.invert)
+    for f in wanted:
+        plate = frames.expand(args.plate, f) if frames.has_token(args.plate) else args.plate
+        if not os.path.isfile(plate):
+            raise RenderError(f"{plate}: plate for frame {f} not found")
+        t0 = time.time()
+        result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration)["exr"]
+        _feed(bpy, scene, result, args)
+        if f is not None:
+            scene.frame_set(f)
+        if "#" in os.path.basename(out_pattern):
+            scene.render.filepath = out_pattern
+            target = scene.render.frame_path(frame=f if f is not None else scene.frame_current)
+        else:
+            target = out_pattern
+        scene.render.filepath = target
+        try:
+            bpy.ops.render.render(write_still=True)
+        finally:
+            scene.render.filepath = out_pattern
+        if not os.path.isfile(target):
+            raise RenderError(f"{target}: the render wrote no file")
+        print(f"{PROG}: frame {f}: {os.path.basename(plate)} -> {target} ({time.time() - t0:.1f} s)", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the headless render; returns the exit status (0 = every frame written)."""
+    parser = build_parser()
+    argv = _argv_from_sys() if argv is None else list(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    try:
+        return run(args)
+    except Exception as exc:  # noqa: BLE001 - one line for the farm log, no traceback
+        if args.debug:
+            traceback.print_exc()
+        known = (RenderError, CoreMissing, frames.FrameSpecError, OSError, ValueError)
+        try:
+            known += (depthkey().errors.DepthKeyError,)
+        except CoreMissing:
+            pass
+        kind = "error" if isinstance(exc, known) else f"internal error: {type(exc).__name__}"
+        print(f"{PROG}: {kind}: {exc}", file=sys.stderr, flush=True)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

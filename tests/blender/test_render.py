@@ -1,0 +1,123 @@
+"""Headless render of the sample composite (samples/make_composite_blend.py + blender_addon/render.py)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from pathlib import Path  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLE = REPO / "samples" / "studio.1001.exr"
+
+from blender_fixtures import addon, composite_blend, fresh  # noqa: E402,F401 - pytest fixtures
+
+import depthkey  # noqa: E402
+
+SCALE = 10  # render at 10 %: 192x108, one output pixel = a 10x10 block of the plate
+
+
+def _read(path):
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    px = np.asarray(inp.read_image("float"))
+    inp.close()
+    return px
+
+
+def _blocks(a):
+    h, w = a.shape[0] // SCALE, a.shape[1] // SCALE
+    return a.reshape(h, SCALE, w, SCALE, *a.shape[2:]).mean(axis=(1, 3))
+
+
+def test_sample_composite_puts_the_cg_between_actor_and_backdrop(composite_blend, tmp_path):
+    mcb, blend = composite_blend
+    from blender_addon import render
+
+    out = tmp_path / "render.####.exr"
+    code = render.main(["--scene", str(blend), "--plate", str(SAMPLE.parent / "studio.####.exr"), "--frames", "1001",
+                        "--out", str(out), "--percentage", str(SCALE), "--samples", "2"])
+    assert code == 0
+    written = tmp_path / "render.1001.exr"  # #### = 4 digits
+    assert written.is_file() and (tmp_path / "depthkey" / "studio.depthkey.1001.exr").is_file()
+    px = _read(written)
+    assert px.shape[:2] == (108, 192)
+
+    plate = depthkey.read_plate(SAMPLE)
+    actor = _blocks(plate.ground_truth["mask.actor"]) == 1
+    backdrop = _blocks(plate.ground_truth["mask.backdrop"]) == 1
+    rgb = _blocks(plate.rgb)
+    # the sphere's disc in the output raster (shrunk by 20 %: away from its antialiased rim)
+    u, v = mcb.SPHERE_PIXEL
+    rad = mcb.FX * mcb.SPHERE_RADIUS / mcb.SPHERE_DEPTH / SCALE
+    yy, xx = np.mgrid[0:108, 0:192] + 0.5
+    disc = (xx - u / SCALE) ** 2 + (yy - v / SCALE) ** 2 < (0.8 * rad) ** 2
+    # away from the actor's outline (the bicubic depth there still shows the ToF raster)
+    from scipy.ndimage import binary_erosion
+
+    actor_in = disc & binary_erosion(actor, iterations=3)
+    backdrop_in = disc & binary_erosion(backdrop, iterations=3)
+    assert actor_in.sum() > 20 and backdrop_in.sum() > 20
+    cg = np.array(mcb.CG_COLOR, np.float32)
+    # in front of the CG: the actor, as in the plate
+    got = px[actor_in][:, :3]
+    assert np.abs(got - rgb[actor_in]).max() < 0.15 * rgb[actor_in].max()
+    assert np.all(np.abs(got - cg).max(axis=1) > 0.5)
+    # behind the CG: the backdrop is covered by the sphere's colour
+    assert np.abs(px[backdrop_in][:, :3] - cg).max() < 1e-3
+    # outside the disc the plate shows through unchanged
+    far = ~((xx - u / SCALE) ** 2 + (yy - v / SCALE) ** 2 < (1.3 * rad) ** 2) & backdrop
+    assert np.abs(px[far][:, :3] - rgb[far]).max() < 0.2 * rgb[far].max()
+
+
+def test_render_fails_with_exit_status_1(composite_blend, tmp_path, capsys):
+    _, blend = composite_blend
+    from blender_addon import render
+
+    base = ["--scene", str(blend), "--out", str(tmp_path / "r.####.exr"), "--percentage", "5", "--samples", "1"]
+    assert render.main(base + ["--plate", str(tmp_path / "missing.####.exr"), "--frames", "1001"]) == 1
+    err = capsys.readouterr().err
+    assert "missing.1001.exr" in err and "Traceback" not in err
+    assert render.main(base + ["--plate", str(SAMPLE), "--frames", "1001-1002", "--out", str(tmp_path / "r.exr")]) == 1
+    assert "frame token" in capsys.readouterr().err
+    assert render.main(["--scene", str(tmp_path / "nope.blend"), "--plate", str(SAMPLE), "--out", "x.exr"]) == 1
+    assert render.main(base + ["--plate", str(SAMPLE), "--frames", "10-1"]) == 1
+    assert not list(tmp_path.glob("r.*"))
+
+
+@pytest.mark.skipif(os.environ.get("DEPTHKEY_TEST_SCRIPT_MODE") == "0", reason="disabled")
+def test_render_py_runs_as_a_script(composite_blend, tmp_path):
+    """``blender -P blender_addon/render.py -- ...`` style: the file run as __main__, exit status passed on."""
+    _, blend = composite_blend
+    script = REPO / "blender_addon" / "render.py"
+    args = [sys.executable, str(script), "--", "--scene", str(blend), "--plate", str(tmp_path / "no.####.exr"),
+            "--frames", "1001", "--out", str(tmp_path / "r.####.exr")]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert "no.1001.exr" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_frame_patterns():
+    from blender_addon import frames
+
+    assert frames.expand("/a/shot.####.exr", 1001) == "/a/shot.1001.exr"
+    assert frames.expand("/a/shot.####.exr", 7) == "/a/shot.0007.exr"
+    assert frames.expand("shot.%04d.exr", 12) == "shot.0012.exr"
+    assert frames.expand("shot.#.exr", 12) == "shot.12.exr"
+    assert frames.expand("/a.####/shot.##.exr", 5) == "/a.####/shot.05.exr"
+    assert frames.parse_frames("1001-1005") == [1001, 1002, 1003, 1004, 1005]
+    assert frames.parse_frames("1001-1010x3, 1020") == [1001, 1004, 1007, 1010, 1020]
+    for bad in ("10-1", "a", "1-5x0"):
+        with pytest.raises(frames.FrameSpecError):
+            frames.parse_frames(bad)
+    assert frames.find_sequence(str(SAMPLE)) == (str(SAMPLE.parent / "studio.####.exr"), [1001])
+    assert frames.result_path("/p/shot.####.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
+    assert frames.result_path("/p/shot.1001.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
+    assert frames.result_path("/p/take_2.exr", "/o", None) == "/o/take_2.depthkey.exr"
