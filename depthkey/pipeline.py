@@ -55,7 +55,9 @@ class FrameResult:
 def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameResult:
     """Register, upscale and key one plate (arrays in, arrays out)."""
     config = config or ProcessConfig()
-    naive = config.method in REGISTER_BASES and not config.method_params
+    # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
+    # pre-image in the ToF raster; everything else works on the registered aligned grid
+    naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
     reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None)
     if naive:
         depth = reg.base

@@ -185,18 +185,22 @@ def _remap(depth: np.ndarray, mapx: np.ndarray, mapy: np.ndarray, method: str) -
 
 
 def upscale_grid(grid: np.ndarray, rgb_size: tuple[int, int], method: str = "bicubic") -> np.ndarray:
-    """Interpolate an aligned low-res grid to the RGB raster (NaN-aware, centres at +0.5)."""
+    """Interpolate an aligned low-res grid to the RGB raster (centres at +0.5).
+
+    The same separable kernels as :mod:`depthkey.upscale.interp` (Keys cubic, a = -0.5, which
+    reproduces ramps; tent; nearest), on the grid with its invalid samples filled by their
+    nearest valid neighbour; a pixel whose nearest sample is invalid stays NaN.
+    """
+    from .upscale.interp import nearest_index, resample
+
     W, H = rgb_size
-    h, w = grid.shape
-    xs = (np.arange(W, dtype=np.float64) + 0.5) * (w / W)
-    ys = (np.arange(H, dtype=np.float64) + 0.5) * (h / H)
-    mapx = np.broadcast_to(xs[None, :], (H, W))
-    mapy = np.broadcast_to(ys[:, None], (H, W))
-    out = _remap(grid, mapx, mapy, method)
-    # the aligned grid covers the raster; clamp the border instead of leaving it NaN
-    inside_fix = np.isnan(out) & np.isfinite(_remap(grid, np.clip(mapx, 0, w), np.clip(mapy, 0, h), "nearest"))
-    if inside_fix.any():
-        out[inside_fix] = _remap(grid, np.clip(mapx, 0.5, w - 0.5), np.clip(mapy, 0.5, h - 0.5), method)[inside_fix]
+    filled, valid = _fill_nearest(grid)
+    iy, ix = nearest_index(H, grid.shape[0]), nearest_index(W, grid.shape[1])
+    if method == "nearest":
+        out = filled[np.ix_(iy, ix)].astype(np.float32)
+    else:
+        out = resample(filled, (H, W), "cubic" if method == "bicubic" else "linear")
+    out[~valid[np.ix_(iy, ix)]] = np.nan
     return out
 
 

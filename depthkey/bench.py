@@ -1,0 +1,487 @@
+"""The benchmark harness behind ``depthkey bench`` / ``make bench``.
+
+It reproduces the shape of Hach et al. 2016's evaluation on real data:
+
+* **Table 1** (``upscaling.md``): every method of :data:`depthkey.upscale.UPSCALE_METHODS`
+  on every scene, NADEC in % (Eq. 6, object mask + bicubic base), best in bold, plus RMSE,
+  RMSE on smooth surfaces, flying-pixel rate and run time per frame;
+* **Figure 9** (``nadec_vs_superpixels.png``): NADEC versus the number of superpixels for the
+  superpixel upscaler with every superpixel engine, when the superpixel upscaler exists;
+* **Figure 10** (``crops.png``): a crop grid of every method's depth at an edge.
+
+Scenes
+------
+``sample:<name>``
+    The bundled rendered plates in ``samples/`` (their ToF capture and ground-truth part).
+``<scene>-sim-x8`` / ``-sim-x16``
+    Middlebury 2005 full-size scenes (``../shared/data/``), GT disparity converted to metres
+    (``Z_mm = 3740 * 160 / (v + 200)``), ToF capture simulated by :mod:`depthkey.sim` with
+    footprints of 8x8 / 16x16 pixels (mixed depths at every edge).
+``<scene>-noisy-x8`` / ``-noisy-x16``
+    The noisy low-resolution inputs provided with the data (``depth_3_n.png``,
+    ``depth_4_n.png``: downsampled GT + noise, no flying pixels).
+
+The NADEC object mask of a Middlebury scene is the nearest large ground-truth depth segment
+(the connected region without depth jumps of smallest median depth among those covering at
+least 2 % of the frame); of a sample plate, its ``mask.actor`` channel. Like the paper's
+rotoscoped test patches, NADEC is evaluated in 12 square patches of 8x8 ToF pixels centred on
+the mask's boundary (spread along it by farthest-point sampling) and averaged: each patch has its
+own mu +- 3 sigma of object and remainder from the bicubic base.
+
+Times are wall-clock seconds of one ``upscale`` call (after a warm-up call that compiles numba
+kernels), measured in the same run for every method; the 1080p column is timed on a
+1920x1080 RGB + 160x90 ToF frame.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DepthKeyError, ParameterError
+
+__all__ = ["Scene", "load_scenes", "run_upscaling_bench", "main"]
+
+MIDDLEBURY_2005 = ("art_big", "books_big", "moebius_big")
+PATCHES = 12
+
+
+@dataclass
+class Scene:
+    """One benchmark frame: RGB, the registered low-res ToF grid and the ground truth."""
+
+    name: str
+    rgb: np.ndarray  # (H, W, 3) scene-linear
+    grid: np.ndarray  # (h, w) metres, aligned grid
+    gt: np.ndarray  # (H, W) metres
+    mask: np.ndarray  # (H, W) bool, NADEC object
+    base: np.ndarray = field(default=None)  # (H, W) bicubic base
+    smooth: np.ndarray = field(default=None)  # (H, W) bool, away from GT edges
+    patches: list = field(default_factory=list)  # NADEC test patches (y0, y1, x0, x1)
+
+    def finish(self) -> "Scene":
+        from scipy import ndimage
+
+        from .metrics import depth_edges
+        from .upscale import upscale
+
+        self.base = upscale(self.rgb, self.grid, method="bicubic")
+        factor = self.rgb.shape[1] / self.grid.shape[1]
+        edges = depth_edges(self.gt)
+        self.smooth = ~ndimage.binary_dilation(edges, iterations=int(round(2 * factor))) & np.isfinite(self.gt)
+        self.patches = edge_patches(self.mask, size=int(round(8 * factor)))
+        return self
+
+
+def edge_patches(mask: np.ndarray, *, size: int, count: int = PATCHES) -> list[tuple[int, int, int, int]]:
+    """Square NADEC test patches centred on the object mask's boundary, spread along it.
+
+    Like the paper's rotoscoped test patches (head, hand, elbow ...): each holds object and
+    remainder; the centres are chosen by farthest-point sampling of the boundary pixels.
+    """
+    from scipy import ndimage
+
+    edge = mask & ~ndimage.binary_erosion(mask)
+    ys, xs = np.nonzero(edge)
+    if ys.size == 0:
+        return []
+    H, W = mask.shape
+    half = size // 2
+    pts = np.stack([ys, xs], 1).astype(np.float64)
+    chosen = [len(pts) // 2]
+    dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    while len(chosen) < min(count, len(pts)):
+        i = int(np.argmax(dist))
+        if dist[i] < half:
+            break
+        chosen.append(i)
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[i], axis=1))
+    patches = []
+    for i in chosen:
+        cy = int(np.clip(ys[i], half, H - half))
+        cx = int(np.clip(xs[i], half, W - half))
+        p = (cy - half, cy + half, cx - half, cx + half)
+        sub = mask[p[0]:p[1], p[2]:p[3]]
+        if sub.any() and not sub.all():
+            patches.append(p)
+    return patches
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _nearest_segment_mask(gt: np.ndarray) -> np.ndarray:
+    from .metrics import depth_segments
+
+    seg = depth_segments(gt, threshold=0.03)
+    n = int(seg.max()) + 1
+    flat = seg.ravel()
+    ok = flat >= 0
+    counts = np.bincount(flat[ok], minlength=n)
+    big = np.nonzero(counts >= 0.02 * gt.size)[0]
+    if big.size == 0:
+        big = np.array([int(np.argmax(counts))])
+    medians = [float(np.median(gt[seg == s])) for s in big]
+    return seg == big[int(np.argmin(medians))]
+
+
+def _read_png(path: str, flags) -> np.ndarray:
+    import cv2
+
+    im = cv2.imread(path, flags)
+    if im is None:
+        raise ParameterError(f"{path}: cannot read image")
+    return im
+
+
+def load_middlebury(data_dir: str, scene: str, *, factors=(8, 16), noisy=True, seed=0) -> list[Scene]:
+    """Middlebury 2005 full-size scene -> simulated ToF (x8, x16) and the provided noisy inputs."""
+    import cv2
+
+    from .color import decode_to_linear
+    from .sim import simulate_tof
+
+    folder = os.path.join(data_dir, "middlebury2005_fullsize_park_noisy", scene)
+    bgr = _read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
+    rgb = decode_to_linear(bgr[..., ::-1].astype(np.float32) / 255.0, "srgb")
+    v = _read_png(os.path.join(folder, f"{scene}_gth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
+    if v.ndim == 3:
+        v = v[..., 0]
+    gt = (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)
+    H, W = gt.shape
+    mask = _nearest_segment_mask(gt)
+    short = scene.replace("_big", "")
+    scenes = []
+    for f in factors:
+        cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), seed=seed)
+        scenes.append(Scene(f"{short}-sim-x{f}", rgb, cap.depth, gt, mask).finish())
+    if noisy:
+        for f in factors:
+            k = int(round(np.log2(f)))
+            path = os.path.join(folder, f"depth_{k}_n.png")
+            if not os.path.exists(path):
+                continue
+            dv = _read_png(path, cv2.IMREAD_UNCHANGED).astype(np.float32)
+            if dv.ndim == 3:
+                dv = dv[..., 0]
+            z = (3740.0 * 160.0 / (dv + 200.0) / 1000.0).astype(np.float32)
+            # the provided sample (i, j) sits at pixel 2^k i + 2^k/2 - 1 (0-based): half an RGB
+            # pixel left/up of our aligned grid's centre, an offset we ignore (< 1/16 sample)
+            h, w = z.shape
+            scenes.append(Scene(f"{short}-noisy-x{f}", rgb[: h * f, : w * f], z, gt[: h * f, : w * f], mask[: h * f, : w * f]).finish())
+    return scenes
+
+
+def load_sample(path: str) -> Scene:
+    from .plate import read_plate
+    from .register import register_depth
+
+    plate = read_plate(path)
+    if "Z" not in plate.ground_truth:
+        raise ParameterError(f"{path}: sample plate has no ground-truth part")
+    reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=None)
+    gt = np.where(plate.ground_truth["Z"] > 0, plate.ground_truth["Z"], np.nan).astype(np.float32)
+    mask = plate.ground_truth.get("mask.actor")
+    mask = (mask > 0.5) if mask is not None else _nearest_segment_mask(gt)
+    name = os.path.basename(path).split(".")[0]
+    return Scene(f"sample-{name}", plate.rgb, reg.grid, gt, mask).finish()
+
+
+def load_scenes(*, data_dir: str | None, samples_dir: str | None, quick: bool = False) -> list[Scene]:
+    scenes: list[Scene] = []
+    if samples_dir and os.path.isdir(samples_dir):
+        for path in sorted(glob.glob(os.path.join(samples_dir, "*.exr"))):
+            _progress(f"loading sample {path}")
+            scenes.append(load_sample(path))
+    if data_dir and os.path.isdir(data_dir):
+        names = MIDDLEBURY_2005[:1] if quick else MIDDLEBURY_2005
+        for scene in names:
+            _progress(f"loading Middlebury {scene} (simulating ToF x8, x16)")
+            scenes.extend(load_middlebury(data_dir, scene, noisy=not quick))
+    else:
+        _progress(f"no development data at {data_dir!r}: Middlebury scenes skipped")
+    if not scenes:
+        raise DepthKeyError("no benchmark scene found (samples/ and ../shared/data/ are both missing)")
+    return scenes
+
+
+# ---------------------------------------------------------------------------- measuring
+
+
+@dataclass
+class Row:
+    method: str
+    scene: str
+    nadec: float
+    rmse: float
+    rmse_smooth: float
+    flying: float
+    seconds: float
+
+
+def scene_nadec(scene: Scene, depth: np.ndarray) -> float:
+    """Mean NADEC (Eq. 6) over the scene's edge patches."""
+    from .metrics import nadec
+
+    return float(np.mean([nadec(depth, scene.mask, scene.base, patch=p).nadec for p in scene.patches]))
+
+
+def _evaluate(scene: Scene, depth: np.ndarray, method: str, seconds: float) -> Row:
+    from .metrics import flying_pixel_rate, rmse
+
+    factor = scene.rgb.shape[1] / scene.grid.shape[1]
+    return Row(
+        method=method,
+        scene=scene.name,
+        nadec=scene_nadec(scene, depth),
+        rmse=rmse(depth, scene.gt),
+        rmse_smooth=rmse(depth, scene.gt, mask=scene.smooth),
+        flying=float(flying_pixel_rate(depth, scene.gt, edge_width=int(round(factor)), noise=0.05, noise_relative=0.0)),
+        seconds=seconds,
+    )
+
+
+def _timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - t0
+
+
+def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
+    """Seconds per 1920x1080 RGB + 160x90 ToF frame for each method (same run, warm kernels)."""
+    from .upscale import upscale
+
+    rng = np.random.default_rng(0)
+    H, W = 1080, 1920
+    yy, xx = np.mgrid[0:H, 0:W]
+    fg = (xx - 900) ** 2 / 350**2 + (yy - 600) ** 2 / 420**2 < 1
+    rgb = np.where(fg[..., None], np.float32([0.5, 0.25, 0.15]), np.float32([0.15, 0.2, 0.3])).astype(np.float32)
+    rgb = rgb + rng.normal(0, 0.01, rgb.shape).astype(np.float32)
+    rgb = np.clip(rgb, 0, None)
+    gt = np.where(fg, 1.8, 3.5).astype(np.float32)
+    from .sim import simulate_tof
+
+    grid = simulate_tof(gt, rgb, tof_size=(160, 90)).depth
+    small_rgb, small = rgb[:108, :192], grid[:9, :16]
+    times = {}
+    for m in methods:
+        upscale(small_rgb, small, method=m)  # warm-up: numba compilation
+        best = np.inf
+        for _ in range(repeat):
+            _, dt = _timed(upscale, rgb, grid, method=m)
+            best = min(best, dt)
+        times[m] = best
+        _progress(f"  1080p {m:8s} {best:7.3f} s")
+    return times
+
+
+def run_upscaling_bench(scenes: list[Scene], methods: list[str]) -> list[Row]:
+    from .upscale import upscale
+
+    rows = []
+    total = len(scenes) * len(methods)
+    k = 0
+    for scene in scenes:
+        for m in methods:
+            k += 1
+            depth, dt = _timed(upscale, scene.rgb, scene.grid, method=m)
+            row = _evaluate(scene, depth, m, dt)
+            rows.append(row)
+            _progress(f"[{k:3d}/{total}] {scene.name:22s} {m:10s} NADEC {100 * row.nadec:6.2f} %  RMSE {100 * row.rmse:6.2f} cm  {dt:6.2f} s")
+    return rows
+
+
+# ---------------------------------------------------------------------------- reporting
+
+
+def _fmt(v: float, best: bool, digits: int = 2) -> str:
+    s = f"{v:.{digits}f}" if np.isfinite(v) else "n/a"
+    return f"**{s}**" if best else s
+
+
+def table_markdown(rows: list[Row], methods: list[str], scenes: list[str], times: dict[str, float]) -> str:
+    by = {(r.method, r.scene): r for r in rows}
+    lines = []
+    head = "| method | " + " | ".join(scenes) + " | mean | RMSE cm | RMSE smooth cm | flying % | s/frame 1080p |"
+    lines += [head, "|" + "---|" * (len(scenes) + 6)]
+    means = {m: float(np.mean([by[(m, s)].nadec for s in scenes])) for m in methods}
+    best_scene = {s: min(by[(m, s)].nadec for m in methods) for s in scenes}
+    best_mean = min(means.values())
+    for m in methods:
+        cells = [_fmt(100 * by[(m, s)].nadec, by[(m, s)].nadec == best_scene[s]) for s in scenes]
+        rm = np.nanmean([by[(m, s)].rmse for s in scenes]) * 100
+        rs = np.nanmean([by[(m, s)].rmse_smooth for s in scenes]) * 100
+        fl = np.nanmean([by[(m, s)].flying for s in scenes]) * 100
+        t = times.get(m, float("nan"))
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {_fmt(100 * means[m], means[m] == best_mean)} | {rm:.2f} | {rs:.2f} | {fl:.2f} | {t:.3f} |")
+    return "\n".join(lines)
+
+
+def crop_figure(path: str, scene: Scene, depths: dict[str, np.ndarray]) -> None:
+    """Figure 10: crops of every method's depth at an edge of the object mask."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import ndimage
+
+    edge = scene.mask ^ ndimage.binary_erosion(scene.mask)
+    ys, xs = np.nonzero(edge)
+    H, W = scene.gt.shape
+    size = max(64, min(H, W) // 5)
+    i = len(ys) // 2
+    cy = int(np.clip(ys[i], size // 2, H - size // 2))
+    cx = int(np.clip(xs[i], size // 2, W - size // 2))
+    sl = (slice(cy - size // 2, cy + size // 2), slice(cx - size // 2, cx + size // 2))
+    panels = {"RGB": None, "ground truth": scene.gt, **depths}
+    vals = scene.gt[sl][np.isfinite(scene.gt[sl])]
+    lo, hi = np.percentile(vals, [1, 99])
+    n = len(panels)
+    cols = min(5, n)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3 * rows))
+    for ax in np.ravel(axes):
+        ax.axis("off")
+    from .viz import display_rgb
+
+    for ax, (name, d) in zip(np.ravel(axes), panels.items()):
+        if d is None:
+            ax.imshow(display_rgb(scene.rgb[sl]))
+        else:
+            ax.imshow(d[sl], cmap="turbo_r", vmin=lo, vmax=hi, interpolation="nearest")
+        ax.set_title(name, fontsize=10)
+    fig.suptitle(f"{scene.name}: depth at an object edge (crop {size}x{size} px)")
+    fig.tight_layout()
+    _savefig(fig, path)
+
+
+def _savefig(fig, path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from ._io import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+
+
+def sweep_figure(path: str, sweep: dict[str, list[tuple[int, float]]], bicubic: float, scene_names: list[str]) -> None:
+    """Figure 9: NADEC versus number of superpixels for every superpixel engine."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name, pts in sweep.items():
+        pts = sorted(pts)
+        ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], marker="o", label=name)
+    ax.axhline(100 * bicubic, color="gray", ls="--", label="bicubic")
+    ax.set_xscale("log")
+    ax.set_xlabel("number of superpixels")
+    ax.set_ylabel("NADEC (%), mean over scenes")
+    ax.set_title("NADEC vs superpixel count (" + ", ".join(scene_names) + ")", fontsize=9)
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _savefig(fig, path)
+
+
+def _write_text(path: str, text: str) -> None:
+    from ._io import atomic_output
+
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import platform
+
+    from .upscale import UPSCALE_METHODS
+
+    p = argparse.ArgumentParser(prog="depthkey bench", description="Run the upscaling benchmark (Table 1, Figures 9 and 10).")
+    p.add_argument("--data", default=os.path.join("..", "shared", "data"), help="development data folder (default ../shared/data)")
+    p.add_argument("--samples", default="samples", help="folder of sample plates with ground truth")
+    p.add_argument("--out", default=os.path.join("benchmarks", "results"), help="results folder")
+    p.add_argument("--methods", nargs="*", help="subset of methods (default: all)")
+    p.add_argument("--quick", action="store_true", help="one Middlebury scene, no noisy inputs")
+    args = p.parse_args(argv)
+    methods = args.methods or list(UPSCALE_METHODS)
+    os.makedirs(args.out, exist_ok=True)
+    t_start = time.time()
+    scenes = load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
+    _progress("timing every method on a 1920x1080 / 160x90 frame")
+    times = time_1080p(methods)
+    rows = run_upscaling_bench(scenes, methods)
+    names = [s.name for s in scenes]
+    md = [
+        "# Upscaling benchmark (Hach et al. 2016, Table 1 layout)",
+        "",
+        f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()} ({os.cpu_count()} cores), {time.time() - t_start:.0f} s in all.",
+        "NADEC in % (lower is better, best per scene in **bold**); RMSE over all pixels and over smooth",
+        "surfaces (farther than two ToF pixels from a GT depth edge); flying % = pixels near GT edges whose",
+        "depth lies between the two surfaces by more than 5 cm; s/frame on 1920x1080 RGB + 160x90 ToF.",
+        "",
+        table_markdown(rows, methods, names, times),
+        "",
+        "Scenes: `sample-*` rendered plates of `samples/`; `*-sim-x8/x16` Middlebury 2005 with the ToF capture",
+        "simulated by `depthkey.sim` (8x8 / 16x16 footprints); `*-noisy-x8/x16` the provided noisy low-res",
+        "inputs (no flying pixels). See `depthkey/bench.py` for the NADEC masks.",
+        "",
+        "![crops](crops.png)",
+    ]
+    # Figure 10 on the first scene with flying pixels
+    from .upscale import upscale
+
+    fig_scene = scenes[0]
+    depths = {m: upscale(fig_scene.rgb, fig_scene.grid, method=m) for m in methods}
+    crop_figure(os.path.join(args.out, "crops.png"), fig_scene, depths)
+    sweep_md = _maybe_sweep(scenes, args.out, rows)
+    if sweep_md:
+        md += ["", sweep_md]
+    _write_text(os.path.join(args.out, "upscaling.md"), "\n".join(md) + "\n")
+    _progress(f"wrote {os.path.join(args.out, 'upscaling.md')} and figures in {args.out}")
+    return 0
+
+
+def _maybe_sweep(scenes: list[Scene], out: str, rows: list[Row]) -> str:
+    """Figure 9, when the superpixel upscaler and engines are available."""
+    from .upscale import UPSCALE_METHODS, upscale
+
+    if "superpixel" not in UPSCALE_METHODS:
+        return ""
+    from .superpixels import SUPERPIXEL_METHODS
+
+    sim = [s for s in scenes if "-sim-x" in s.name or s.name.startswith("sample")]
+    counts = (250, 500, 1000, 2000, 4000, 8000)
+    sweep: dict[str, list[tuple[int, float]]] = {}
+    for engine in SUPERPIXEL_METHODS:
+        pts = []
+        for n in counts:
+            vals = []
+            for s in sim:
+                try:
+                    d = upscale(s.rgb, s.grid, method="superpixel", segmentation=engine, n_segments=n)
+                except DepthKeyError as exc:
+                    _progress(f"sweep {engine} n={n}: {exc}")
+                    break
+                vals.append(scene_nadec(s, d))
+            if len(vals) == len(sim):
+                pts.append((n, float(np.mean(vals))))
+                _progress(f"sweep {engine:6s} n={n:5d} NADEC {100 * pts[-1][1]:6.2f} %")
+        sweep[engine] = pts
+    bic = float(np.mean([r.nadec for r in rows if r.method == "bicubic" and r.scene in {s.name for s in sim}]))
+    sweep_figure(os.path.join(out, "nadec_vs_superpixels.png"), sweep, bic, [s.name for s in sim])
+    return "![NADEC vs superpixels](nadec_vs_superpixels.png)"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

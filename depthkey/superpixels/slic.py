@@ -1,0 +1,392 @@
+"""SLIC superpixels (Achanta et al. 2012): our own numba implementation.
+
+The image is converted once to CIE L*a*b* (float32), split into three planes and given
+per-row prefix sums. Seeds start at the centres of a regular grid of interval
+``S = sqrt(N / K)`` and are moved to the lowest-gradient position of their 3x3
+neighbourhood. Each k-means iteration is one parallel pass over the grid-cell rows that
+
+1. assigns every pixel to the nearest of the seeds of the 3x3 grid cells around its own
+   cell with the distance of Eq. 5 (the per-pixel form of SLIC's 2S x 2S search window,
+   as in gSLIC; rows are independent, so there are no write races). The loop runs over
+   the seed columns; for seed column ``j`` the three seeds of the cell rows above, at and
+   below the pixel row are tested together on the pixels of cell columns ``j-1..j+1``
+   (a contiguous run, SIMD-vectorised by LLVM);
+2. accumulates the new centres in the same pass (fused update): the runs of equal labels
+   along the row just assigned are summed, with per-row prefix sums of L*a*b* computed
+   once, into a small per-cell-row buffer, which is reduced in a fixed order, so the
+   result does not depend on the number of threads.
+
+Finally :func:`~depthkey.superpixels._common.enforce_connectivity` makes every label one
+4-connected region.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from depthkey.errors import ParameterError
+from depthkey.superpixels._common import (
+    enforce_connectivity,
+    image_to_lab,
+    validate_image,
+    validate_int,
+    validate_n_segments,
+    validate_positive,
+)
+
+__all__ = ["slic"]
+
+# Fast-math flags: FMA contraction etc., but NOT 'nnan'/'ninf'.
+_FAST = {"contract", "arcp", "nsz", "afn"}
+_BIG = np.float32(3.0e38)  # "infinite" initial distance (finite, see _FAST)
+
+
+def _grid(h: int, w: int, n_segments: int):
+    """Seed grid of ``ny x nx ~ n_segments`` near-square cells."""
+    s = math.sqrt(h * w / n_segments)
+    ny = min(h, max(1, int(round(h / s))))
+    nx = min(w, max(1, int(round(w / s))))
+    return ny, nx
+
+
+@numba.njit(cache=True, parallel=True)
+def _planes(lab):
+    """L*, a*, b* planes (float32) and per-row prefix sums of L*a*b*, (H, W + 1, 3).
+
+    The prefix sums are float32: a row sums to at most ~2e5, so a run's sum, the
+    difference of two of them, is exact to ~0.03, i.e. a superpixel's mean to ~1e-4.
+    """
+    h, w, _ = lab.shape
+    lp = np.empty((h, w), dtype=np.float32)
+    ap = np.empty((h, w), dtype=np.float32)
+    bp = np.empty((h, w), dtype=np.float32)
+    pref = np.empty((h, w + 1, 3), dtype=np.float32)
+    for y in prange(h):
+        s0 = np.float32(0.0)
+        s1 = np.float32(0.0)
+        s2 = np.float32(0.0)
+        pref[y, 0, 0] = 0.0
+        pref[y, 0, 1] = 0.0
+        pref[y, 0, 2] = 0.0
+        for x in range(w):
+            v0 = lab[y, x, 0]
+            v1 = lab[y, x, 1]
+            v2 = lab[y, x, 2]
+            lp[y, x] = v0
+            ap[y, x] = v1
+            bp[y, x] = v2
+            s0 += v0
+            s1 += v1
+            s2 += v2
+            pref[y, x + 1, 0] = s0
+            pref[y, x + 1, 1] = s1
+            pref[y, x + 1, 2] = s2
+    return lp, ap, bp, pref
+
+
+@numba.njit(cache=True, nogil=True)
+def _cell_bounds(n_px, n_cells):
+    """Start index of each of ``n_cells`` equal cells over ``n_px`` pixels (+ end)."""
+    b = np.empty(n_cells + 1, dtype=np.int64)
+    for i in range(n_cells + 1):
+        b[i] = (i * n_px + n_cells - 1) // n_cells
+    return b
+
+
+@numba.njit(cache=True, nogil=True)
+def _grad_at(lp, ap, bp, y, x):
+    """Squared L*a*b* gradient ||I(x+1)-I(x-1)||^2 + ||I(y+1)-I(y-1)||^2 (clamped)."""
+    h, w = lp.shape
+    x0 = max(x - 1, 0)
+    x1 = min(x + 1, w - 1)
+    y0 = max(y - 1, 0)
+    y1 = min(y + 1, h - 1)
+    g = 0.0
+    for p in (lp, ap, bp):
+        dx = p[y, x1] - p[y, x0]
+        dy = p[y1, x] - p[y0, x]
+        g += dx * dx + dy * dy
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def _init_seeds(lp, ap, bp, rows, cols):
+    """Seeds at the grid-cell centres, moved to the lowest gradient of their 3x3."""
+    h, w = lp.shape
+    ny = rows.shape[0] - 1
+    nx = cols.shape[0] - 1
+    cen = np.empty((ny * nx, 5), dtype=np.float32)  # L*, a*, b*, y, x
+    for i in range(ny):
+        cy = (rows[i] + rows[i + 1] - 1) // 2
+        for j in range(nx):
+            cx = (cols[j] + cols[j + 1] - 1) // 2
+            by = cy
+            bx = cx
+            best = _grad_at(lp, ap, bp, cy, cx)
+            for yy in range(max(cy - 1, 0), min(cy + 2, h)):
+                for xx in range(max(cx - 1, 0), min(cx + 2, w)):
+                    g = _grad_at(lp, ap, bp, yy, xx)
+                    if g < best:
+                        best = g
+                        by = yy
+                        bx = xx
+            s = i * nx + j
+            cen[s, 0] = lp[by, bx]
+            cen[s, 1] = ap[by, bx]
+            cen[s, 2] = bp[by, bx]
+            cen[s, 3] = by
+            cen[s, 4] = bx
+    return cen
+
+
+@numba.njit(cache=True, parallel=True, fastmath=_FAST)
+def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
+                       accumulate):
+    """One fused SLIC pass: assignment (Eq. 5) + centre sums, parallel over cell rows.
+
+    ``part[ci, r * nx + j]`` receives the sums (L, a, b, y, x, count) of the pixels of
+    cell row ``ci`` assigned to seed ``(ci - 1 + r, j)``, ``r`` in 0..2.
+    """
+    h, w = lp.shape
+    ny = rows.shape[0] - 1
+    nx = cols.shape[0] - 1
+    wgt = np.float32(weight)
+    for ci in prange(ny):
+        acc = part[ci]
+        acc[:] = 0.0
+        ia = max(ci - 1, 0)
+        ic = min(ci + 1, ny - 1)
+        base = (ci - 1) * nx
+        bd = np.empty(w, dtype=np.float32)
+        bnd = np.empty(w + 1, dtype=np.int64)
+        for y in range(rows[ci], rows[ci + 1]):
+            fy = np.float32(y)
+            lr = lp[y]
+            ar = ap[y]
+            br = bp[y]
+            bs = labels[y]
+            for x in range(w):
+                bd[x] = _BIG
+            for j in range(nx):
+                sa = np.int32(ia * nx + j)
+                sb = np.int32(ci * nx + j)
+                sc = np.int32(ic * nx + j)
+                lo = cols[max(j - 1, 0)]
+                hi = cols[min(j + 2, nx)]
+                # a short run is padded to a multiple of 8 pixels (the SIMD width), so no
+                # scalar remainder loop runs; the padding pixels are masked out below
+                x_lo = np.uint64(lo)
+                if hi - lo < 64:
+                    x_hi = np.uint64(min(w, hi + (lo - hi) % 8))
+                else:
+                    x_hi = np.uint64(hi)
+                f_lo = np.float32(lo) - np.float32(0.5)
+                f_hi = np.float32(hi) - np.float32(0.5)
+                la = cen[sa, 0]
+                aa = cen[sa, 1]
+                ba = cen[sa, 2]
+                xa = cen[sa, 4]
+                t = fy - cen[sa, 3]
+                ea = wgt * t * t
+                lb = cen[sb, 0]
+                ab = cen[sb, 1]
+                bb = cen[sb, 2]
+                xb = cen[sb, 4]
+                t = fy - cen[sb, 3]
+                eb = wgt * t * t
+                lc = cen[sc, 0]
+                ac = cen[sc, 1]
+                bc = cen[sc, 2]
+                xc = cen[sc, 4]
+                t = fy - cen[sc, 3]
+                ec = wgt * t * t
+                # unsigned index: no wrap-around check, so LLVM vectorises the loop
+                for x in range(x_lo, x_hi):
+                    pl_ = lr[x]
+                    pa_ = ar[x]
+                    pb_ = br[x]
+                    px = xf[x]
+                    u = pl_ - la
+                    v = pa_ - aa
+                    q = pb_ - ba
+                    r = px - xa
+                    d1 = u * u + v * v + q * q + wgt * r * r + ea
+                    u = pl_ - lb
+                    v = pa_ - ab
+                    q = pb_ - bb
+                    r = px - xb
+                    d2 = u * u + v * v + q * q + wgt * r * r + eb
+                    u = pl_ - lc
+                    v = pa_ - ac
+                    q = pb_ - bc
+                    r = px - xc
+                    d3 = u * u + v * v + q * q + wgt * r * r + ec
+                    inside = (px > f_lo) & (px < f_hi)
+                    best = bd[x]
+                    lab = bs[x]
+                    m = (d1 < best) & inside
+                    best = d1 if m else best
+                    lab = sa if m else lab
+                    m = (d2 < best) & inside
+                    best = d2 if m else best
+                    lab = sb if m else lab
+                    m = (d3 < best) & inside
+                    best = d3 if m else best
+                    lab = sc if m else lab
+                    bd[x] = best
+                    bs[x] = lab
+            if not accumulate:
+                continue
+            # fused update: find the runs of equal labels along the row (branch-free),
+            # then add each run's sums from the prefix sums
+            nb = 1
+            bnd[0] = 0
+            for x in range(1, w):
+                bnd[nb] = x
+                nb += bs[x] != bs[x - 1]
+            bnd[nb] = w
+            pr = pref[y]
+            for r in range(nb):
+                x0 = bnd[r]
+                x1 = bnd[r + 1]
+                n = x1 - x0
+                q = np.uint64(bs[x0] - base)  # seed (ci - 1 + rr, j) -> rr * nx + j
+                acc[q, 0] += pr[x1, 0] - pr[x0, 0]
+                acc[q, 1] += pr[x1, 1] - pr[x0, 1]
+                acc[q, 2] += pr[x1, 2] - pr[x0, 2]
+                acc[q, 3] += y * n
+                acc[q, 4] += 0.5 * n * (x0 + x1 - 1)
+                acc[q, 5] += n
+
+
+@numba.njit(cache=True, nogil=True)
+def _update_centres(cen, part):
+    """New centres = means of the assigned pixels; an empty cluster keeps its centre."""
+    ny = part.shape[0]
+    nx = part.shape[1] // 3
+    t = np.empty(6)
+    for i in range(ny):
+        for j in range(nx):
+            t[:] = 0.0
+            for r in range(3):
+                b = i + 1 - r  # the cell row in which seed row i has offset r
+                if 0 <= b < ny:
+                    for c in range(6):
+                        t[c] += part[b, r * nx + j, c]
+            if t[5] > 0.0:
+                s = i * nx + j
+                for c in range(5):
+                    cen[s, c] = t[c] / t[5]
+
+
+@numba.njit(cache=True)
+def _slic_kernel(lab, ny, nx, weight, n_iter):
+    h, w, _ = lab.shape
+    lp, ap, bp, pref = _planes(lab)
+    rows = _cell_bounds(h, ny)
+    cols = _cell_bounds(w, nx)
+    xf = np.arange(w).astype(np.float32)
+    cen = _init_seeds(lp, ap, bp, rows, cols)
+    labels = np.empty((h, w), dtype=np.int32)
+    part = np.zeros((ny, 3 * nx, 6), dtype=np.float64)
+    for it in range(n_iter):
+        last = it + 1 == n_iter
+        _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
+                           not last)
+        if not last:
+            _update_centres(cen, part)
+    return labels
+
+
+def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
+         max_num_iter: int = 10, min_size_factor: float = 0.5, seed: int = 0,
+         lab=None) -> np.ndarray:
+    """SLIC superpixels of a scene-linear RGB image (numba, parallel).
+
+    Parameters
+    ----------
+    image : (H, W, 3) float ndarray
+        Scene-linear Rec.709 RGB; float32 preferred (other float dtypes are converted).
+        Distances are measured in CIE L*a*b* computed from it. Not modified.
+    n_segments : int, optional
+        Approximate number of superpixels ``K``, ``1 <= K <= H * W``. The seed grid has
+        ``round(H / S) x round(W / S)`` cells with ``S = sqrt(H * W / K)``.
+    compactness : float, optional
+        ``m`` of Eq. 5 (> 0), in L*a*b* units: the colour distance that weighs as much as
+        a spatial distance of one grid interval ``S``. Larger is more compact. Default 10.
+    max_num_iter : int, optional
+        Number of k-means iterations (>= 1), always all of them (no early stop).
+        Default 10, as in scikit-image.
+    min_size_factor : float, optional
+        Connected fragments smaller than ``min_size_factor * H * W / K`` pixels are
+        merged into a neighbour, ``0 <= min_size_factor <= 1``. Default 0.5, as in
+        scikit-image.
+    seed : int, optional
+        Accepted for the common :func:`~depthkey.superpixels.segment` interface; SLIC is
+        deterministic (grid seeding) and does not use it.
+    lab : (H, W, 3) float ndarray, optional
+        ``depthkey.color.rgb_to_lab(image)``, if the caller already has it (skips the
+        conversion; not checked against ``image`` beyond its shape). Not modified.
+
+    Returns
+    -------
+    labels : (H, W) int32 ndarray
+        Labels ``0..n-1``; each label is one 4-connected region.
+
+    Raises
+    ------
+    ParameterError
+        Bad ``image`` or ``lab`` (shape, dtype, NaN/inf) or an out-of-range parameter.
+
+    Notes
+    -----
+    Eq. 5 of Hach et al. [1]_ prints SLIC's distance as the sum ``D_lab + (m / S) D_xy``;
+    this implementation uses the distance of the SLIC paper [2]_ (its Eq. 3, also
+    scikit-image's), ``D = sqrt(d_lab^2 + (d_xy / S)^2 m^2)``, minimised as its square.
+    Each pixel is compared with the seeds of the 3x3 grid cells around its own cell,
+    which covers SLIC's 2S x 2S search window of every seed near it [3]_. The result is
+    deterministic and independent of the number of threads. Pixel coordinates are pixel
+    indices (the +0.5 centre offset cancels in every distance).
+
+    References
+    ----------
+    .. [1] T. Hach, J. Steurer, S. Knob, "High-Fidelity Time-of-Flight Edge Sampling Using
+       Superpixels", Electronic Imaging 2016, Eq. 5.
+    .. [2] R. Achanta, A. Shaji, K. Smith, A. Lucchi, P. Fua, S. Suesstrunk, "SLIC
+       Superpixels Compared to State-of-the-Art Superpixel Methods", IEEE TPAMI 34(11),
+       2012, Algorithm 1 and Eq. 3.
+    .. [3] C. Y. Ren, I. Reid, "gSLIC: a real-time implementation of SLIC superpixel
+       segmentation", University of Oxford, 2011 (per-pixel assignment).
+    """
+    where = "slic"
+    img = validate_image(image, where)
+    h, w, _ = img.shape
+    n_segments = validate_n_segments(n_segments, img.shape, where)
+    m = validate_positive(compactness, "compactness", where)
+    max_num_iter = validate_int(max_num_iter, "max_num_iter", where, minimum=1)
+    if isinstance(min_size_factor, bool) or not isinstance(min_size_factor, (int, float)) \
+            or not 0.0 <= float(min_size_factor) <= 1.0:
+        raise ParameterError(
+            f"{where}: min_size_factor must be a number in [0, 1], got {min_size_factor!r}"
+        )
+    validate_int(seed, "seed", where)
+    if lab is None:
+        lab_img = image_to_lab(img)
+    else:
+        lab_img = np.asarray(lab)
+        if lab_img.shape != img.shape:
+            raise ParameterError(
+                f"{where}: lab must have the image's shape {img.shape}, got {lab_img.shape}"
+            )
+        lab_img = validate_image(lab_img, f"{where} (lab)")
+
+    ny, nx = _grid(h, w, n_segments)
+    k = ny * nx
+    step = math.sqrt(h * w / k)  # grid interval S
+    labels = _slic_kernel(lab_img, ny, nx, (m / step) ** 2, max_num_iter)
+    return enforce_connectivity(labels, min_size=int(float(min_size_factor) * h * w / k),
+                                image=lab_img)
