@@ -17,10 +17,14 @@ from .errors import (
     ParameterError,
     PlateError,
 )
-from .key import key_depth
+from .deep import DeepImage, read_deep, write_deep
+from .key import finish_matte, key_depth
+from .layers import DepthLayer, depth_layers, write_layers
 from .pipeline import FrameResult, ProcessConfig, process_file, process_plate
 from .plate import Plate, read_plate, write_plate, write_result
 from .register import Registration, register_depth
+from .superpixels import SUPERPIXEL_METHODS, segment
+from .upscale import UPSCALE_METHODS, upscale
 
 __all__ = [
     "__version__",
@@ -34,6 +38,17 @@ __all__ = [
     "MissingDependencyError",
     "OutputError",
     "key_depth",
+    "finish_matte",
+    "DepthLayer",
+    "depth_layers",
+    "write_layers",
+    "DeepImage",
+    "read_deep",
+    "write_deep",
+    "segment",
+    "SUPERPIXEL_METHODS",
+    "upscale",
+    "UPSCALE_METHODS",
     "Plate",
     "read_plate",
     "write_plate",

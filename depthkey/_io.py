@@ -35,7 +35,10 @@ def atomic_output(path: str | os.PathLike) -> Iterator[str]:
     final = check_writable(path)
     folder, base = os.path.split(final)
     stem, ext = os.path.splitext(base)
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"{final}: cannot create a file in {folder} ({exc.strerror or exc})") from None
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)

@@ -49,7 +49,13 @@ def _cmd_info(args) -> int:
 def _cmd_process(args) -> int:
     from .pipeline import ProcessConfig, process_file
 
-    config = ProcessConfig(method=args.method, near=args.near, far=args.far, softness=args.softness, invert=args.invert)
+    near, far = args.near, args.far
+    if args.key is not None:
+        if near is not None or far is not None:
+            raise DepthKeyError("give the key either as --key NEAR:FAR or as --near/--far, not both")
+        near, far = args.key
+    config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
+                           antialias=args.antialias, layers=args.layers, deep=args.deep)
     written = process_file(args.plate, args.output, config, calibration=args.calibration, preview=args.preview)
     for kind, path in written.items():
         print(f"wrote {kind}: {path}")
@@ -60,6 +66,23 @@ def _cmd_bench(args) -> int:
     from .bench import main as bench_main
 
     return bench_main(args.bench_args)
+
+
+def _key_range(text: str) -> tuple[float, float]:
+    try:
+        near, far = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NEAR:FAR in metres, e.g. 1.2:2.05, found {text!r}") from None
+    return near, far
+
+
+def _layers(text: str):
+    try:
+        if "," not in text and "." not in text:
+            return int(text)
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a layer count or depth planes in metres (1.8,2.6), found {text!r}") from None
 
 
 def _metres(text: str) -> float:
@@ -87,14 +110,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("process", help="register, upscale and key a plate",
                        description="Register the ToF depth to the RGB raster, upscale it and pull a depth key. "
-                                   "Writes one multilayer EXR: R,G,B (scene-linear Rec.709), depth.Z (metres) and key.A.")
+                                   "Writes one multilayer EXR: R,G,B (scene-linear Rec.709), depth.Z (metres), key.A "
+                                   "and the depth layers <layer>.R/G/B/A; optionally a deep EXR.")
     p.add_argument("plate", help="plate EXR")
     p.add_argument("-o", "--output", required=True, metavar="OUT.exr", help="result EXR to write")
     p.add_argument("--method", default="bicubic", help="upscaling method (default: bicubic)")
     p.add_argument("--near", type=_metres, metavar="M", help="near end of the key in metres")
     p.add_argument("--far", type=_metres, metavar="M", help="far end of the key in metres")
     p.add_argument("--softness", type=_metres, default=0.0, metavar="M", help="key falloff in metres (default 0: hard)")
+    p.add_argument("--key", type=_key_range, metavar="NEAR:FAR", help="key the depth range NEAR..FAR metres (same as --near/--far)")
     p.add_argument("--invert", action="store_true", help="invert the key")
+    p.add_argument("--antialias", action="store_true",
+                   help="anti-alias the key and layers from the RGB, at superpixel boundaries only")
+    p.add_argument("--layers", type=_layers, metavar="N|D1,D2..",
+                   help="depth layers: a count (split at histogram valleys) or depth planes in metres, e.g. 1.8,2.6")
+    p.add_argument("--deep", action="store_true", help="also write a deep EXR <OUT>.deep.exr (R,G,B,A,Z,ZBack,id)")
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
     p.add_argument("--preview", metavar="PNG", help="also write a side-by-side preview (RGB | depth | key)")
     p.set_defaults(func=_cmd_process)

@@ -1,4 +1,4 @@
-"""One frame, end to end: plate -> registered depth -> upscaled depth -> key -> result EXR."""
+"""One frame, end to end: plate -> registered depth -> upscaled depth -> keys, layers, deep."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
 
-__all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file"]
+__all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "output_paths"]
 
 
 @dataclass
@@ -22,14 +22,19 @@ class ProcessConfig:
     Attributes
     ----------
     method : str
-        Upscaling method (``bicubic``, ``bilinear``, ``nearest``, or any name of
-        ``depthkey.upscale.UPSCALE_METHODS``).
+        Upscaling method (any name of ``depthkey.upscale.UPSCALE_METHODS``).
     near, far : float or None
         Depth range of the key in metres; no key when either is None.
     softness : float
         Key falloff in metres (0 = hard key).
     invert : bool
         Invert the key.
+    antialias : bool
+        Anti-alias the key (and layers) from the RGB at superpixel boundaries only.
+    layers : int, sequence of float or None
+        Depth layers: a number of layers split at histogram valleys, or the depth planes (metres).
+    deep : bool
+        Also write a deep EXR (``<out>.deep.exr``).
     method_params : dict
         Extra keyword arguments for the upscaler.
     """
@@ -39,7 +44,18 @@ class ProcessConfig:
     far: float | None = None
     softness: float = 0.0
     invert: bool = False
+    antialias: bool = False
+    layers: int | tuple | list | None = None
+    deep: bool = False
     method_params: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if (self.near is None) != (self.far is None):
+            raise ParameterError("a key needs both near and far (metres)")
+        if self.near is not None and self.near >= self.far:
+            raise ParameterError(f"near must be less than far, found near={self.near:g} far={self.far:g}")
+        if isinstance(self.layers, int) and self.layers < 2:
+            raise ParameterError(f"layers must be at least 2, found {self.layers}")
 
 
 @dataclass
@@ -49,31 +65,62 @@ class FrameResult:
     depth: np.ndarray
     key: np.ndarray | None
     registration: Registration
+    labels: np.ndarray | None = None
     layers: dict[str, np.ndarray] = field(default_factory=dict)
+    depth_layers: list = field(default_factory=list)
+
+
+def _needs_labels(config: ProcessConfig) -> bool:
+    return config.deep or (config.antialias and (config.near is not None or config.layers is not None))
 
 
 def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameResult:
     """Register, upscale and key one plate (arrays in, arrays out)."""
     config = config or ProcessConfig()
+    config.validate()
     # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
     # pre-image in the ToF raster; everything else works on the registered aligned grid
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
     reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None)
+    labels = None
     if naive:
         depth = reg.base
     else:
         from .upscale import upscale
 
-        depth = upscale(plate.rgb, reg.grid, method=config.method, **config.method_params)
+        if config.method == "superpixel":
+            depth, labels = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True, **config.method_params)
+        else:
+            depth = upscale(plate.rgb, reg.grid, method=config.method, **config.method_params)
+    if labels is None and _needs_labels(config):
+        from .superpixels import segment
+
+        labels = segment(plate.rgb, method="slic", n_segments=reg.grid.size)
+    aa = dict(labels=labels, rgb=plate.rgb) if config.antialias else {}
     key = None
-    if (config.near is None) != (config.far is None):
-        raise ParameterError("a key needs both near and far (metres)")
     if config.near is not None:
-        key = key_depth(depth, near=config.near, far=config.far, softness=config.softness, invert=config.invert)
-    layers = {"depth.Z": depth}
+        key = key_depth(depth, near=config.near, far=config.far, softness=config.softness, invert=config.invert, **aa)
+    channels = {"depth.Z": depth}
     if key is not None:
-        layers["key.A"] = key
-    return FrameResult(depth=depth, key=key, registration=reg, layers=layers)
+        channels["key.A"] = key
+    slices = []
+    if config.layers is not None:
+        from .layers import depth_layers, layer_channels
+
+        spec = dict(n_layers=config.layers) if isinstance(config.layers, int) else dict(planes=config.layers)
+        slices = depth_layers(plate.rgb, depth, alpha=plate.alpha, labels=labels if config.antialias else None, **spec)
+        channels.update(layer_channels(slices))
+    return FrameResult(depth=depth, key=key, registration=reg, labels=labels, layers=channels, depth_layers=slices)
+
+
+def output_paths(out_path: str | os.PathLike, config: ProcessConfig) -> dict[str, str]:
+    """The files ``process_file`` writes for ``out_path``: the result EXR and, with ``deep``, ``<stem>.deep.exr``."""
+    out = os.fspath(out_path)
+    paths = {"exr": out}
+    if config.deep:
+        stem, ext = os.path.splitext(out)
+        paths["deep"] = f"{stem}.deep{ext or '.exr'}"
+    return paths
 
 
 def process_file(
@@ -84,11 +131,17 @@ def process_file(
     calibration: str | os.PathLike | None = None,
     preview: str | os.PathLike | None = None,
 ) -> dict[str, str]:
-    """Read a plate, process it and write the result EXR (and optionally a preview PNG).
+    """Read a plate, process it and write the result EXR (plus deep EXR / preview PNG on request).
 
-    Returns a dict of what was written (``{'exr': path, 'preview': path}``).
+    Returns a dict of what was written (``{'exr': path, 'deep': path, 'preview': path}``).
     """
+    from ._io import check_writable
+
     config = config or ProcessConfig()
+    config.validate()
+    targets = output_paths(out_path, config)
+    for path in list(targets.values()) + ([os.fspath(preview)] if preview is not None else []):
+        check_writable(path)  # fail before the work, not after it
     plate = read_plate(plate_path, calibration=calibration)
     result = process_plate(plate, config)
     attrs = {
@@ -99,11 +152,18 @@ def process_file(
     if config.near is not None:
         attrs["depthkey:keyNear"] = float(config.near)
         attrs["depthkey:keyFar"] = float(config.far)
+    if result.depth_layers:
+        attrs["depthkey:layers"] = ";".join(f"{ly.name}={ly.near:g}..{ly.far:g}" for ly in result.depth_layers)
     written = {
         "exr": write_result(
-            out_path, plate.rgb, result.layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps, attributes=attrs
+            targets["exr"], plate.rgb, result.layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps, attributes=attrs
         )
     }
+    if config.deep:
+        from .deep import write_deep
+
+        written["deep"] = write_deep(targets["deep"], plate.rgb, result.depth, labels=result.labels, alpha=plate.alpha,
+                                     frame=plate.frame, attributes={"depthkey:source": attrs["depthkey:source"]})
     if preview is not None:
         from .viz import colorize_depth, display_rgb, side_by_side, write_png
 

@@ -130,3 +130,31 @@ def test_process_sample_plate_keys_the_actor(tmp_path):
     inp.close()
     iou = (key & gt).sum() / (key | gt).sum()
     assert iou > 0.9, iou
+
+
+def test_process_key_layers_deep(independent_plate, tmp_path):
+    path = independent_plate()
+    out = tmp_path / "r.exr"
+    r = run("process", path, "-o", out, "--key", "0.5:2", "--antialias", "--layers", "2", "--deep")
+    assert r.returncode == 0, r.stderr
+    spec = oiio.ImageInput.open(str(out)).spec()
+    names = list(spec.channelnames)
+    assert names[:5] == ["R", "G", "B", "depth.Z", "key.A"]
+    layer_alpha = [n for n in names if n.startswith("layer") and n.endswith(".A")]
+    assert len(layer_alpha) == 2
+    deep = oiio.ImageInput.open(str(tmp_path / "r.deep.exr"))
+    assert deep.spec().deep and list(deep.spec().channelnames) == ["R", "G", "B", "A", "Z", "ZBack", "id"]
+    deep.close()
+    assert sorted(os.listdir(tmp_path)) == ["plate.exr", "r.deep.exr", "r.exr"]
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--layers", "2.6,1.8"], "sorted"),
+    (["--key", "2:1"], "near must be less than far"),
+    (["--key", "1:2", "--near", "1"], "not both"),
+])
+def test_process_bad_layer_and_key_options(independent_plate, tmp_path, args, match):
+    path = independent_plate()
+    r = run("process", path, "-o", tmp_path / "r.exr", *args)
+    assert r.returncode == 1 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["plate.exr"]
