@@ -413,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=os.path.join("benchmarks", "results"), help="results folder")
     p.add_argument("--methods", nargs="*", help="subset of methods (default: all)")
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no noisy inputs")
+    p.add_argument("--no-sweep", action="store_true", help="skip the NADEC-vs-superpixel-count sweep (Figure 9)")
     args = p.parse_args(argv)
     methods = args.methods or list(UPSCALE_METHODS)
     os.makedirs(args.out, exist_ok=True)
@@ -444,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
     fig_scene = scenes[0]
     depths = {m: upscale(fig_scene.rgb, fig_scene.grid, method=m) for m in methods}
     crop_figure(os.path.join(args.out, "crops.png"), fig_scene, depths)
-    sweep_md = _maybe_sweep(scenes, args.out, rows)
+    sweep_md = "" if args.no_sweep or "superpixel" not in methods else _maybe_sweep(scenes, args.out, rows)
     if sweep_md:
         md += ["", sweep_md]
     _write_text(os.path.join(args.out, "upscaling.md"), "\n".join(md) + "\n")
@@ -460,7 +461,7 @@ def _maybe_sweep(scenes: list[Scene], out: str, rows: list[Row]) -> str:
         return ""
     from .superpixels import SUPERPIXEL_METHODS
 
-    sim = [s for s in scenes if "-sim-x" in s.name or s.name.startswith("sample")]
+    sim = [s for s in scenes if s.name.endswith("-sim-x8") or s.name.startswith("sample")]
     counts = (250, 500, 1000, 2000, 4000, 8000)
     sweep: dict[str, list[tuple[int, float]]] = {}
     for engine in SUPERPIXEL_METHODS:
