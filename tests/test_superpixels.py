@@ -233,6 +233,19 @@ def test_slic_iteration_parameter():
     assert not np.array_equal(one, ten)
 
 
+def test_slic_independent_of_thread_count():
+    import numba
+
+    img = textured(96, 130, seed=4)
+    n_threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = segment(img, method="slic", n_segments=90)
+    finally:
+        numba.set_num_threads(n_threads)
+    assert np.array_equal(one, segment(img, method="slic", n_segments=90))
+
+
 def test_slic_lab_argument_matches():
     img = textured()
     lab = image_to_lab(img)
@@ -327,6 +340,15 @@ def test_bad_method_parameters(kwargs, match):
         segment(textured(), n_segments=10, **kwargs)
 
 
+def test_missing_method_module_is_a_clear_error(monkeypatch):
+    import depthkey.superpixels as sp
+    from depthkey.errors import MissingDependencyError
+
+    monkeypatch.setitem(sp.SUPERPIXEL_METHODS, "ers", sp._lazy("no_such_module", "ers"))
+    with pytest.raises(MissingDependencyError, match="no_such_module"):
+        segment(textured(), method="ers", n_segments=10)
+
+
 def test_unknown_keyword_is_a_type_error():
     with pytest.raises(TypeError):
         segment(textured(), method="slic", n_segments=10, no_such_parameter=1)
@@ -402,6 +424,31 @@ def test_enforce_connectivity_bad_input():
     with pytest.raises(ParameterError, match="image"):
         enforce_connectivity(np.zeros((3, 3), np.int32), min_size=1,
                              image=np.zeros((2, 3, 3), np.float32))
+
+
+def test_slic_connectivity_from_prefix_sums_matches_public_helper():
+    # slic() feeds the connectivity step its prefix sums; the result must be what
+    # enforce_connectivity(labels, image=lab) gives on the raw k-means labels
+    import math
+
+    from depthkey.superpixels import _common, slic as slic_mod
+
+    img = textured(90, 120, seed=8)
+    lab = image_to_lab(img)
+    h, w = lab.shape[:2]
+    ny, nx = slic_mod._grid(h, w, 150)
+    step = math.sqrt(h * w / (ny * nx))
+    raw = np.empty((h, w), np.int32)
+    pref = np.empty((h, w + 1, 3), np.float32)
+    slic_mod._slic_kernel(lab, ny, nx, (10.0 / step) ** 2, 10, np.empty((h, w), np.float32),
+                          np.empty((h, w), np.float32), np.empty((h, w), np.float32), pref,
+                          raw)
+    min_size = int(0.5 * h * w / (ny * nx))
+    expected = enforce_connectivity(raw, min_size=min_size, image=lab)
+    got = raw.copy()
+    _common._enforce_connectivity_kernel(got, min_size, pref, got, True)
+    assert np.array_equal(got, expected)
+    assert np.array_equal(slic_mod.slic(img, n_segments=150), expected)
 
 
 def test_relabel_sequential():

@@ -2,11 +2,19 @@
 
 Stable API used by every module of :mod:`depthkey.superpixels`:
 
-- :func:`validate_image` -- check an ``(H, W, 3)`` float scene-linear image, return float32.
-- :func:`validate_n_segments`, :func:`validate_positive` -- scalar parameter checks.
-- :func:`enforce_connectivity` -- make every label one 4-connected region (numba).
-- :func:`relabel_sequential` -- map label values to ``0..n-1`` int32.
-- :func:`image_to_lab` -- scene-linear Rec.709 RGB to CIE L*a*b* (float32).
+- ``validate_image(image, where)`` -- check an ``(H, W, 3)`` finite float scene-linear
+  image, return it as C-contiguous float32.
+- ``validate_n_segments(n, shape, where)``, ``validate_positive(value, name, where)``,
+  ``validate_int(value, name, where, *, minimum=None, maximum=None)`` -- scalar checks.
+- ``enforce_connectivity(labels, *, min_size, image=None, out=None)`` -- every label one
+  4-connected region, fragments below ``min_size`` merged into the most similar
+  neighbour, output int32 ``0..n-1`` (numba).
+- ``relabel_sequential(labels)`` -- map label values to ``0..n-1`` int32.
+- ``image_to_lab(image)`` -- scene-linear Rec.709 RGB to CIE L*a*b* float32
+  (``depthkey.color.rgb_to_lab``; a local colour-science-matrix fallback if absent).
+
+Every check raises :class:`depthkey.errors.ParameterError` with a one-line message that
+starts with ``where`` and names the parameter.
 """
 
 from __future__ import annotations
@@ -141,10 +149,10 @@ def _row_runs(labels):
     h, w = labels.shape
     offsets = np.zeros(h + 1, dtype=np.int64)
     for y in range(h):
+        row = labels[y]
         c = 1
         for x in range(1, w):
-            if labels[y, x] != labels[y, x - 1]:
-                c += 1
+            c += row[x] != row[x - 1]
         offsets[y + 1] = c
     for y in range(h):
         offsets[y + 1] += offsets[y]
@@ -153,15 +161,16 @@ def _row_runs(labels):
     rx1 = np.empty(nr, dtype=np.int32)
     rlab = np.empty(nr, dtype=labels.dtype)
     for y in range(h):
+        row = labels[y]
         r = offsets[y]
         rx0[r] = 0
-        rlab[r] = labels[y, 0]
+        rlab[r] = row[0]
         for x in range(1, w):
-            if labels[y, x] != labels[y, x - 1]:
+            if row[x] != row[x - 1]:
                 rx1[r] = x
                 r += 1
                 rx0[r] = x
-                rlab[r] = labels[y, x]
+                rlab[r] = row[x]
         rx1[r] = w
     return offsets, rx0, rx1, rlab
 
@@ -216,24 +225,12 @@ def _run_components(offsets, rx0, rx1, rlab):
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_run_ending_after(rx1, lo, hi, x):
-    """First run index in [lo, hi) whose end rx1 is > x (runs of a row sorted by x)."""
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if rx1[mid] <= x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@numba.njit(cache=True, nogil=True)
 def _small_adjacency(offsets, rx0, rx1, comp, nc, small):
     """CSR adjacency of the small components: for component ``c``,
     ``dst[start[c]:start[c + 1]]`` are the components 4-adjacent to it (repeated once per
-    touching run pair) and ``length`` the boundary they share there, in pixels. Only the
-    runs of small components are visited; vertical neighbours are found by binary search
-    in the adjacent rows."""
+    touching run pair) and ``length`` the boundary they share there, in pixels. Rows are
+    swept with pointers into the rows above and below; only the runs of small
+    components emit entries."""
     h = offsets.shape[0] - 1
     # upper bound of the number of entries: 2 horizontal + (len + 1) per adjacent row
     bound = 0
@@ -247,8 +244,19 @@ def _small_adjacency(offsets, rx0, rx1, comp, nc, small):
     for y in range(h):
         r_lo = offsets[y]
         r_hi = offsets[y + 1]
+        # pointers into the rows above and below, advanced monotonically with r
+        qa = offsets[y - 1] if y > 0 else 0
+        qa_hi = r_lo if y > 0 else 0
+        qb = r_hi
+        qb_hi = offsets[y + 2] if y + 1 < h else r_hi
         for r in range(r_lo, r_hi):
             a = comp[r]
+            x0 = rx0[r]
+            x1 = rx1[r]
+            while qa < qa_hi and rx1[qa] <= x0:
+                qa += 1
+            while qb < qb_hi and rx1[qb] <= x0:
+                qb += 1
             if not small[a]:
                 continue
             if r > r_lo and comp[r - 1] != a:
@@ -261,19 +269,24 @@ def _small_adjacency(offsets, rx0, rx1, comp, nc, small):
                 nbr[ne] = comp[r + 1]
                 ln[ne] = 1
                 ne += 1
-            for yy in (y - 1, y + 1):
-                if yy < 0 or yy >= h:
-                    continue
-                q_hi = offsets[yy + 1]
-                q = _first_run_ending_after(rx1, offsets[yy], q_hi, rx0[r])
-                while q < q_hi and rx0[q] < rx1[r]:
-                    b = comp[q]
-                    if b != a:
-                        src[ne] = a
-                        nbr[ne] = b
-                        ln[ne] = min(rx1[q], rx1[r]) - max(rx0[q], rx0[r])
-                        ne += 1
-                    q += 1
+            q = qa
+            while q < qa_hi and rx0[q] < x1:
+                b = comp[q]
+                if b != a:
+                    src[ne] = a
+                    nbr[ne] = b
+                    ln[ne] = min(rx1[q], x1) - max(rx0[q], x0)
+                    ne += 1
+                q += 1
+            q = qb
+            while q < qb_hi and rx0[q] < x1:
+                b = comp[q]
+                if b != a:
+                    src[ne] = a
+                    nbr[ne] = b
+                    ln[ne] = min(rx1[q], x1) - max(rx0[q], x0)
+                    ne += 1
+                q += 1
     # counting sort by source component -> CSR
     start = np.zeros(nc + 1, dtype=np.int64)
     for e in range(ne):
@@ -292,8 +305,9 @@ def _small_adjacency(offsets, rx0, rx1, comp, nc, small):
 
 
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _feature_sums(offsets, rx0, rx1, comp, need, feat, sums):
-    """Add the ``feat`` sums of every run of a needed component to ``sums``."""
+def _feature_sums(offsets, rx0, rx1, comp, need, feat, is_prefix, sums):
+    """Add the ``feat`` sums of every run of a needed component to ``sums``. With
+    ``is_prefix``, ``feat`` is (H, W + 1, C) per-row prefix sums (O(1) per run)."""
     h = offsets.shape[0] - 1
     n_ch = feat.shape[2]
     for y in range(h):
@@ -302,7 +316,10 @@ def _feature_sums(offsets, rx0, rx1, comp, need, feat, sums):
             c = comp[r]
             if not need[c]:
                 continue
-            if n_ch == 3:
+            if is_prefix:
+                for k in range(n_ch):
+                    sums[c, k] += row[rx1[r], k] - row[rx0[r], k]
+            elif n_ch == 3:
                 t0 = np.float32(0.0)
                 t1 = np.float32(0.0)
                 t2 = np.float32(0.0)
@@ -362,7 +379,7 @@ def _best_candidate(c, cand, cand_len, n_cand, sums, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat):
+def _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat, is_prefix):
     """Merge components smaller than ``min_size`` into an adjacent component; return the
     final (dense, raster-ordered) segment id of every component and their number.
 
@@ -389,7 +406,7 @@ def _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat):
             need = small.copy()
             for e in range(dst.shape[0]):
                 need[dst[e]] = True
-            _feature_sums(offsets, rx0, rx1, comp, need, feat, sums)
+            _feature_sums(offsets, rx0, rx1, comp, need, feat, is_prefix, sums)
         cand = np.empty(max_deg, dtype=np.int64)
         cand_len = np.empty(max_deg, dtype=np.int64)
         # phase 1: small components that touch large ones join the most similar of them
@@ -456,25 +473,26 @@ def _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat):
 
 
 @numba.njit(cache=True, nogil=True)
-def _paint_runs(h, w, offsets, rx0, rx1, final):
-    out = np.empty((h, w), dtype=np.int32)
+def _paint_runs(offsets, rx0, rx1, final, out):
+    h = offsets.shape[0] - 1
     for y in range(h):
         for r in range(offsets[y], offsets[y + 1]):
             v = final[r]
             for x in range(rx0[r], rx1[r]):
                 out[y, x] = v
-    return out
 
 
-def _enforce_connectivity_kernel(labels, min_size, feat):
-    h, w = labels.shape
+def _enforce_connectivity_kernel(labels, min_size, feat, out, is_prefix=False):
+    """``enforce_connectivity`` without validation. ``feat``: (H, W, C) float32, or with
+    ``is_prefix`` (H, W + 1, C) per-row prefix sums of the features (as SLIC has)."""
     offsets, rx0, rx1, rlab = _row_runs(labels)
     comp, nc = _run_components(offsets, rx0, rx1, rlab)
-    seg, n = _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat)
-    return _paint_runs(h, w, offsets, rx0, rx1, seg[comp]), n
+    seg, n = _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat, is_prefix)
+    _paint_runs(offsets, rx0, rx1, seg[comp], out)
+    return n
 
 
-def enforce_connectivity(labels, *, min_size: int, image=None) -> np.ndarray:
+def enforce_connectivity(labels, *, min_size: int, image=None, out=None) -> np.ndarray:
     """Make every label one 4-connected region and merge small fragments.
 
     Each 4-connected component of each input label becomes its own segment. Components
@@ -486,9 +504,11 @@ def enforce_connectivity(labels, *, min_size: int, image=None) -> np.ndarray:
     order of their first pixel.
 
     Implementation: rows are run-length encoded, runs of equal label that overlap in
-    adjacent rows are united (union-find over runs, not pixels), and the runs are painted
-    back; a few milliseconds at 1920x1080. Sequential on purpose: it is memory-bound, and
-    a parallel region costs more than it saves on a loaded 2-core machine.
+    adjacent rows are united (union-find over runs, not pixels), small components and
+    their neighbours are found from the runs, and the runs are painted back: 10-20 ms at
+    1920x1080 with ~10^4 fragments. Sequential on purpose: on a shared 2-core machine a
+    parallel region can wait many milliseconds for its second thread to be scheduled,
+    more than these memory-bound passes take.
 
     Parameters
     ----------
@@ -500,6 +520,9 @@ def enforce_connectivity(labels, *, min_size: int, image=None) -> np.ndarray:
     image : (H, W, C) float array_like, optional
         Per-pixel features for the choice of the receiving neighbour (e.g. L*a*b*, any
         C >= 1). Not modified.
+    out : (H, W) int32 C-contiguous ndarray, optional
+        Where to write the result; may be ``labels`` itself (then ``labels`` *is*
+        modified). Default: a new array.
 
     Returns
     -------
@@ -540,11 +563,18 @@ def enforce_connectivity(labels, *, min_size: int, image=None) -> np.ndarray:
                 f"{arr.shape}, got {feat.dtype} {feat.shape}"
             )
         feat = np.ascontiguousarray(feat, dtype=np.float32)
+    if out is None:
+        out = np.empty(arr.shape, dtype=np.int32)  # NumPy: huge pages, cheap faults
+    elif not (isinstance(out, np.ndarray) and out.shape == arr.shape
+              and out.dtype == np.int32 and out.flags.c_contiguous):
+        raise ParameterError(
+            f"{where}: out must be a C-contiguous int32 array of shape {arr.shape}"
+        )
     if arr.size == 0:
-        return np.zeros(arr.shape, dtype=np.int32)
+        return out
     if arr.dtype != np.int32 and arr.dtype != np.int64:
         arr = arr.astype(np.int64)  # one compiled kernel per label dtype: int32 / int64
-    out, _ = _enforce_connectivity_kernel(np.ascontiguousarray(arr), min_size, feat)
+    _enforce_connectivity_kernel(np.ascontiguousarray(arr), min_size, feat, out)
     return out
 
 

@@ -9,11 +9,16 @@ number of superpixels asked of OpenCV is chosen so that the grid OpenCV derives 
 passed through :func:`~depthkey.superpixels._common.enforce_connectivity`: SEEDS keeps
 its superpixels connected during the block and pixel updates, but its final border-pixel
 pass does not check connectivity, so an occasional stray fragment is split off and,
-when small, merged into its neighbour. The post-step costs a few milliseconds at 1080p.
+when small, merged into its neighbour. Validation, the [0, 1] conversion and this
+post-step add some 15-25 ms at 1080p to OpenCV's 220-400 ms (5-8 %).
+
+OpenCV crashes (SIGSEGV) when an image is so small that its block hierarchy collapses
+to a single level; such requests raise ParameterError instead.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
@@ -34,11 +39,17 @@ __all__ = ["seeds"]
 _MAX_HISTOGRAM_BYTES = 2 << 30  # refuse parameter sets whose histograms exceed 2 GiB
 
 
-@numba.njit(cache=True, nogil=True)
 def _lab_to_unit(lab):
-    """L*a*b* -> float32 [0, 1]^3: L*/100, (a* + 128)/256, (b* + 128)/256, clipped."""
+    """L*a*b* -> float32 [0, 1]^3: L*/100, (a* + 128)/256, (b* + 128)/256, clipped.
+    (Allocated by NumPy, whose large allocations use huge pages.)"""
+    out = np.empty(lab.shape, dtype=np.float32)
+    _lab_to_unit_kernel(lab, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _lab_to_unit_kernel(lab, out):
     h, w, _ = lab.shape
-    out = np.empty((h, w, 3), dtype=np.float32)
     for y in range(h):
         for x in range(w):
             v0 = lab[y, x, 0] * np.float32(0.01)
@@ -47,7 +58,6 @@ def _lab_to_unit(lab):
             out[y, x, 0] = min(max(v0, np.float32(0.0)), np.float32(1.0))
             out[y, x, 1] = min(max(v1, np.float32(0.0)), np.float32(1.0))
             out[y, x, 2] = min(max(v2, np.float32(0.0)), np.float32(1.0))
-    return out
 
 
 def _opencv_grid(n: int, w: int, h: int, num_levels: int):
@@ -79,6 +89,7 @@ def _opencv_grid(n: int, w: int, h: int, num_levels: int):
     return levels, sw, sh, dims
 
 
+@functools.lru_cache(maxsize=256)
 def _opencv_request(n_segments: int, w: int, h: int, num_levels: int):
     """The ``num_superpixels`` to give OpenCV so that it makes about ``n_segments``.
 
@@ -262,5 +273,8 @@ def seeds(image, *, n_segments: int = 2000, compactness=None, num_levels=None,
     raw = _opencv_seeds(_lab_to_unit(lab_img), request, num_levels=num_levels, prior=prior,
                         histogram_bins=histogram_bins, iterations=iterations,
                         double_step=bool(double_step))
+    raw = np.asarray(raw)
     n_raw = max(int(raw.max()) + 1, 1)
-    return enforce_connectivity(raw, min_size=int(float(min_size_factor) * h * w / n_raw))
+    own = raw.dtype == np.int32 and raw.flags.c_contiguous and raw.flags.writeable
+    return enforce_connectivity(raw, min_size=int(float(min_size_factor) * h * w / n_raw),
+                                out=raw if own else None)

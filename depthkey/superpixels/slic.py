@@ -3,21 +3,27 @@
 The image is converted once to CIE L*a*b* (float32), split into three planes and given
 per-row prefix sums. Seeds start at the centres of a regular grid of interval
 ``S = sqrt(N / K)`` and are moved to the lowest-gradient position of their 3x3
-neighbourhood. Each k-means iteration is one parallel pass over the grid-cell rows that
+neighbourhood. Each k-means iteration is one parallel pass over the grid-cell rows
+(dynamically scheduled, one cell row per chunk) that
 
 1. assigns every pixel to the nearest of the seeds of the 3x3 grid cells around its own
    cell with the distance of Eq. 5 (the per-pixel form of SLIC's 2S x 2S search window,
    as in gSLIC; rows are independent, so there are no write races). The loop runs over
-   the seed columns; for seed column ``j`` the three seeds of the cell rows above, at and
-   below the pixel row are tested together on the pixels of cell columns ``j-1..j+1``
-   (a contiguous run, SIMD-vectorised by LLVM);
+   the seed columns: for seed column ``j`` the three seeds of the cell rows above, at and
+   below the pixel's are tested together on the contiguous run of pixels of cell columns
+   ``j-1..j+1``, SIMD-vectorised by LLVM (float32; short runs are padded to the vector
+   width and the padding masked, so no scalar remainder loop runs);
 2. accumulates the new centres in the same pass (fused update): the runs of equal labels
-   along the row just assigned are summed, with per-row prefix sums of L*a*b* computed
-   once, into a small per-cell-row buffer, which is reduced in a fixed order, so the
-   result does not depend on the number of threads.
+   along the row just assigned are summed with the prefix sums into a small per-cell-row
+   buffer, which is reduced in a fixed order, so the result does not depend on the
+   number of threads.
 
-Finally :func:`~depthkey.superpixels._common.enforce_connectivity` makes every label one
-4-connected region.
+The iteration count is always ``max_num_iter`` (no early stop), as in scikit-image. The
+connectivity step follows: one-pixel fragments are handed to the neighbouring cluster
+nearest in Eq. 5 distance during the last pass, then the kernel of
+:func:`~depthkey.superpixels._common.enforce_connectivity` (fed the prefix sums) splits
+every label into 4-connected components and merges those smaller than
+``min_size_factor * N / K`` into the most similar neighbouring segment.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from numba import prange
 
 from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
-    enforce_connectivity,
+    _enforce_connectivity_kernel,
     image_to_lab,
     validate_image,
     validate_int,
@@ -54,17 +60,14 @@ def _grid(h: int, w: int, n_segments: int):
 
 
 @numba.njit(cache=True, parallel=True)
-def _planes(lab):
-    """L*, a*, b* planes (float32) and per-row prefix sums of L*a*b*, (H, W + 1, 3).
+def _planes(lab, lp, ap, bp, pref):
+    """Fill the L*, a*, b* planes (H, W) and the per-row prefix sums of L*a*b*
+    (H, W + 1, 3), all float32, from an (H, W, 3) image.
 
-    The prefix sums are float32: a row sums to at most ~2e5, so a run's sum, the
-    difference of two of them, is exact to ~0.03, i.e. a superpixel's mean to ~1e-4.
+    A row sums to at most ~2e5, so a run's sum, the difference of two prefix sums, is
+    exact to ~0.03 and a superpixel's mean to ~1e-4 L*a*b* units.
     """
     h, w, _ = lab.shape
-    lp = np.empty((h, w), dtype=np.float32)
-    ap = np.empty((h, w), dtype=np.float32)
-    bp = np.empty((h, w), dtype=np.float32)
-    pref = np.empty((h, w + 1, 3), dtype=np.float32)
     for y in prange(h):
         s0 = np.float32(0.0)
         s1 = np.float32(0.0)
@@ -85,7 +88,6 @@ def _planes(lab):
             pref[y, x + 1, 0] = s0
             pref[y, x + 1, 1] = s1
             pref[y, x + 1, 2] = s2
-    return lp, ap, bp, pref
 
 
 @numba.njit(cache=True, nogil=True)
@@ -143,9 +145,68 @@ def _init_seeds(lp, ap, bp, rows, cols):
     return cen
 
 
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
+def _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi_pad, masked, sw,
+                 sa, la, aa, ba, xa, ea, sb, lb, ab, bb, xb, eb,
+                 sc, lc, ac, bc, xc, ec):
+    """Assignment step for pixels ``lo..hi-1`` of one row against three seeds (Eq. 5,
+    squared: d = w dy^2 + (sqrt(w) x - sqrt(w) cx)^2 + dL^2 + da^2 + db^2, with
+    ``xf = sqrt(w) x`` and ``sw = sqrt(w)``); the loop runs to ``hi_pad``, pixels past
+    ``hi`` are masked out when ``masked`` (compared in ``xf`` units: no int-to-float
+    conversion in the loop). The unsigned index has no wrap-around check, so LLVM
+    vectorises the loop."""
+    f_lo = sw * (np.float32(lo) - np.float32(0.5))
+    f_hi = sw * (np.float32(hi) - np.float32(0.5))
+    for x in range(np.uint64(lo), np.uint64(hi_pad)):
+        pl_ = lr[x]
+        pa_ = ar[x]
+        pb_ = br[x]
+        px = xf[x]
+        u = pl_ - la
+        v = pa_ - aa
+        q = pb_ - ba
+        r = px - xa
+        d1 = ea + u * u + v * v + q * q + r * r
+        u = pl_ - lb
+        v = pa_ - ab
+        q = pb_ - bb
+        r = px - xb
+        d2 = eb + u * u + v * v + q * q + r * r
+        u = pl_ - lc
+        v = pa_ - ac
+        q = pb_ - bc
+        r = px - xc
+        d3 = ec + u * u + v * v + q * q + r * r
+        best = bd[x]
+        lab = bs[x]
+        if masked:
+            inside = (px > f_lo) & (px < f_hi)
+            m = (d1 < best) & inside
+            best = d1 if m else best
+            lab = sa if m else lab
+            m = (d2 < best) & inside
+            best = d2 if m else best
+            lab = sb if m else lab
+            m = (d3 < best) & inside
+            best = d3 if m else best
+            lab = sc if m else lab
+        else:
+            m = d1 < best
+            best = d1 if m else best
+            lab = sa if m else lab
+            m = d2 < best
+            best = d2 if m else best
+            lab = sb if m else lab
+            m = d3 < best
+            best = d3 if m else best
+            lab = sc if m else lab
+        bd[x] = best
+        bs[x] = lab
+
+
 @numba.njit(cache=True, parallel=True, fastmath=_FAST)
 def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
-                       accumulate):
+                       accumulate, fix_islands):
     """One fused SLIC pass: assignment (Eq. 5) + centre sums, parallel over cell rows.
 
     ``part[ci, r * nx + j]`` receives the sums (L, a, b, y, x, count) of the pixels of
@@ -155,6 +216,7 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
     ny = rows.shape[0] - 1
     nx = cols.shape[0] - 1
     wgt = np.float32(weight)
+    sw = np.float32(np.sqrt(weight))  # xf holds sqrt(weight) * x
     for ci in prange(ny):
         acc = part[ci]
         acc[:] = 0.0
@@ -178,67 +240,37 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
                 lo = cols[max(j - 1, 0)]
                 hi = cols[min(j + 2, nx)]
                 # a short run is padded to a multiple of 8 pixels (the SIMD width), so no
-                # scalar remainder loop runs; the padding pixels are masked out below
-                x_lo = np.uint64(lo)
+                # scalar remainder loop runs; the padding pixels (in the next cells, out of
+                # these seeds' window) are masked out
+                pad = 0
                 if hi - lo < 64:
-                    x_hi = np.uint64(min(w, hi + (lo - hi) % 8))
-                else:
-                    x_hi = np.uint64(hi)
-                f_lo = np.float32(lo) - np.float32(0.5)
-                f_hi = np.float32(hi) - np.float32(0.5)
+                    pad = min(w, hi + (lo - hi) % 8) - hi
                 la = cen[sa, 0]
                 aa = cen[sa, 1]
                 ba = cen[sa, 2]
-                xa = cen[sa, 4]
+                xa = sw * cen[sa, 4]
                 t = fy - cen[sa, 3]
                 ea = wgt * t * t
                 lb = cen[sb, 0]
                 ab = cen[sb, 1]
                 bb = cen[sb, 2]
-                xb = cen[sb, 4]
+                xb = sw * cen[sb, 4]
                 t = fy - cen[sb, 3]
                 eb = wgt * t * t
                 lc = cen[sc, 0]
                 ac = cen[sc, 1]
                 bc = cen[sc, 2]
-                xc = cen[sc, 4]
+                xc = sw * cen[sc, 4]
                 t = fy - cen[sc, 3]
                 ec = wgt * t * t
-                # unsigned index: no wrap-around check, so LLVM vectorises the loop
-                for x in range(x_lo, x_hi):
-                    pl_ = lr[x]
-                    pa_ = ar[x]
-                    pb_ = br[x]
-                    px = xf[x]
-                    u = pl_ - la
-                    v = pa_ - aa
-                    q = pb_ - ba
-                    r = px - xa
-                    d1 = u * u + v * v + q * q + wgt * r * r + ea
-                    u = pl_ - lb
-                    v = pa_ - ab
-                    q = pb_ - bb
-                    r = px - xb
-                    d2 = u * u + v * v + q * q + wgt * r * r + eb
-                    u = pl_ - lc
-                    v = pa_ - ac
-                    q = pb_ - bc
-                    r = px - xc
-                    d3 = u * u + v * v + q * q + wgt * r * r + ec
-                    inside = (px > f_lo) & (px < f_hi)
-                    best = bd[x]
-                    lab = bs[x]
-                    m = (d1 < best) & inside
-                    best = d1 if m else best
-                    lab = sa if m else lab
-                    m = (d2 < best) & inside
-                    best = d2 if m else best
-                    lab = sb if m else lab
-                    m = (d3 < best) & inside
-                    best = d3 if m else best
-                    lab = sc if m else lab
-                    bd[x] = best
-                    bs[x] = lab
+                if pad > 0:  # two copies of the loop: the unpadded one has no mask
+                    _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi + pad, True, sw,
+                                 sa, la, aa, ba, xa, ea, sb, lb, ab, bb, xb, eb,
+                                 sc, lc, ac, bc, xc, ec)
+                else:
+                    _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi, False, sw,
+                                 sa, la, aa, ba, xa, ea, sb, lb, ab, bb, xb, eb,
+                                 sc, lc, ac, bc, xc, ec)
             if not accumulate:
                 continue
             # fused update: find the runs of equal labels along the row (branch-free),
@@ -261,6 +293,38 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
                 acc[q, 3] += y * n
                 acc[q, 4] += 0.5 * n * (x0 + x1 - 1)
                 acc[q, 5] += n
+        if fix_islands:
+            _fix_islands(lp, ap, bp, cen, wgt, labels, rows[ci] + 1, rows[ci + 1] - 1)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _fix_islands(lp, ap, bp, cen, wgt, labels, y_lo, y_hi):
+    """Rows ``y_lo..y_hi-1`` (whose neighbour rows are final): a pixel whose four
+    neighbours all carry other labels, a one-pixel fragment, takes the neighbouring label
+    whose centre is nearest in the distance of Eq. 5. (A cheap part of the connectivity
+    step, done where the rows are in cache; it removes most of SLIC's fragments.)"""
+    w = labels.shape[1]
+    for y in range(y_lo, y_hi):
+        up = labels[y - 1]
+        row = labels[y]
+        dn = labels[y + 1]
+        for x in range(1, w - 1):
+            lab = row[x]
+            if lab == row[x - 1] or lab == row[x + 1] or lab == up[x] or lab == dn[x]:
+                continue
+            best = lab
+            best_d = np.inf
+            for c in (row[x - 1], row[x + 1], up[x], dn[x]):
+                dl = lp[y, x] - cen[c, 0]
+                da = ap[y, x] - cen[c, 1]
+                db = bp[y, x] - cen[c, 2]
+                dy = np.float32(y) - cen[c, 3]
+                dx = np.float32(x) - cen[c, 4]
+                d = dl * dl + da * da + db * db + wgt * (dy * dy + dx * dx)
+                if d < best_d:
+                    best_d = d
+                    best = c
+            row[x] = best
 
 
 @numba.njit(cache=True, nogil=True)
@@ -284,22 +348,23 @@ def _update_centres(cen, part):
 
 
 @numba.njit(cache=True)
-def _slic_kernel(lab, ny, nx, weight, n_iter):
+def _slic_kernel(lab, ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
+    """SLIC on an L*a*b* image into ``labels``; ``lp, ap, bp, pref`` are work arrays
+    (allocated by the caller with NumPy, whose large allocations use huge pages:
+    page-faulting 50 MB of fresh 4 kB pages costs more than a k-means iteration)."""
     h, w, _ = lab.shape
-    lp, ap, bp, pref = _planes(lab)
+    _planes(lab, lp, ap, bp, pref)
     rows = _cell_bounds(h, ny)
     cols = _cell_bounds(w, nx)
-    xf = np.arange(w).astype(np.float32)
+    xf = (np.sqrt(weight) * np.arange(w)).astype(np.float32)
     cen = _init_seeds(lp, ap, bp, rows, cols)
-    labels = np.empty((h, w), dtype=np.int32)
     part = np.zeros((ny, 3 * nx, 6), dtype=np.float64)
     for it in range(n_iter):
         last = it + 1 == n_iter
         _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
-                           not last)
+                           not last, last)
         if not last:
             _update_centres(cen, part)
-    return labels
 
 
 def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
@@ -352,6 +417,19 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     deterministic and independent of the number of threads. Pixel coordinates are pixel
     indices (the +0.5 centre offset cancels in every distance).
 
+    ``skimage.segmentation.slic`` rescales its input to [0, 1] first, so on the same
+    L*a*b* image (``convert2lab=False``) its ``compactness`` equals ``m / (lab.max() -
+    lab.min())``. At 1920x1080 with the same ``n_segments`` and ``max_num_iter``, this
+    implementation measured ~30x (2,000 superpixels) and ~20x (14,000) faster than
+    scikit-image's on two free cores, ~16x / ~11x on one, with boundary recall at least
+    as high (``benchmarks/bench_superpixels_speed.py``).
+
+    ============  ==================================================================
+    **Domain**    ``image``: scene-linear Rec.709, any finite float (values above 1
+                  allowed); ``lab``: CIE L*a*b* (D65), L* in [0, 100+]
+    **Range**     int32 labels ``0..n-1``, ``n`` about ``n_segments``
+    ============  ==================================================================
+
     References
     ----------
     .. [1] T. Hach, J. Steurer, S. Knob, "High-Fidelity Time-of-Flight Edge Sampling Using
@@ -387,6 +465,16 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     ny, nx = _grid(h, w, n_segments)
     k = ny * nx
     step = math.sqrt(h * w / k)  # grid interval S
-    labels = _slic_kernel(lab_img, ny, nx, (m / step) ** 2, max_num_iter)
-    return enforce_connectivity(labels, min_size=int(float(min_size_factor) * h * w / k),
-                                image=lab_img)
+    # dynamic scheduling, one cell row per chunk: a thread that the OS preempts (on a
+    # shared machine) then holds up the end of a pass by one cell row, not half the image
+    labels = np.empty((h, w), dtype=np.int32)
+    pref = np.empty((h, w + 1, 3), np.float32)
+    with numba.parallel_chunksize(1):
+        _slic_kernel(lab_img, ny, nx, (m / step) ** 2, max_num_iter,
+                     np.empty((h, w), np.float32), np.empty((h, w), np.float32),
+                     np.empty((h, w), np.float32), pref, labels)
+    # connectivity step (_common.enforce_connectivity, fed SLIC's prefix sums so that a
+    # fragment's mean colour costs O(1) per run); painted in place
+    _enforce_connectivity_kernel(labels, int(float(min_size_factor) * h * w / k), pref,
+                                 labels, True)
+    return labels
