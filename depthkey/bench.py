@@ -414,11 +414,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="*", help="subset of methods (default: all)")
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no noisy inputs")
     p.add_argument("--no-sweep", action="store_true", help="skip the NADEC-vs-superpixel-count sweep (Figure 9)")
+    p.add_argument("--sweep-only", action="store_true", help="only the sweep (Figure 9), into superpixel_sweep.md")
     args = p.parse_args(argv)
     methods = args.methods or list(UPSCALE_METHODS)
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()
     scenes = load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
+    if args.sweep_only:
+        _write_sweep(scenes, args.out, t_start)
+        return 0
     _progress("timing every method on a 1920x1080 / 160x90 frame")
     times = time_1080p(methods)
     rows = run_upscaling_bench(scenes, methods)
@@ -445,43 +449,59 @@ def main(argv: list[str] | None = None) -> int:
     fig_scene = scenes[0]
     depths = {m: upscale(fig_scene.rgb, fig_scene.grid, method=m) for m in methods}
     crop_figure(os.path.join(args.out, "crops.png"), fig_scene, depths)
-    sweep_md = "" if args.no_sweep or "superpixel" not in methods else _maybe_sweep(scenes, args.out, rows)
-    if sweep_md:
-        md += ["", sweep_md]
+    if not args.no_sweep and "superpixel" in methods:
+        _write_sweep(scenes, args.out, t_start)
+    md += ["", "The NADEC-versus-superpixel-count sweep (Figure 9) is in [superpixel_sweep.md](superpixel_sweep.md)."]
     _write_text(os.path.join(args.out, "upscaling.md"), "\n".join(md) + "\n")
     _progress(f"wrote {os.path.join(args.out, 'upscaling.md')} and figures in {args.out}")
     return 0
 
 
-def _maybe_sweep(scenes: list[Scene], out: str, rows: list[Row]) -> str:
-    """Figure 9, when the superpixel upscaler and engines are available."""
-    from .upscale import UPSCALE_METHODS, upscale
+def _write_sweep(scenes: list[Scene], out: str, t_start: float) -> None:
+    """Figure 9: NADEC of the superpixel upscaler versus the number of superpixels, every engine."""
+    import platform
 
-    if "superpixel" not in UPSCALE_METHODS:
-        return ""
     from .superpixels import SUPERPIXEL_METHODS
+    from .upscale import upscale
 
     sim = [s for s in scenes if s.name.endswith("-sim-x8") or s.name.startswith("sample")]
-    counts = (250, 500, 1000, 2000, 4000, 8000)
+    counts = (250, 500, 1000, 2000, 4000, 8000, 16000)
     sweep: dict[str, list[tuple[int, float]]] = {}
+    seconds: dict[str, list[float]] = {}
     for engine in SUPERPIXEL_METHODS:
         pts = []
         for n in counts:
-            vals = []
+            vals, times = [], []
             for s in sim:
                 try:
-                    d = upscale(s.rgb, s.grid, method="superpixel", segmentation=engine, n_segments=n)
+                    d, dt = _timed(upscale, s.rgb, s.grid, method="superpixel", segmentation=engine, n_segments=n)
                 except DepthKeyError as exc:
                     _progress(f"sweep {engine} n={n}: {exc}")
                     break
                 vals.append(scene_nadec(s, d))
+                times.append(dt)
             if len(vals) == len(sim):
                 pts.append((n, float(np.mean(vals))))
-                _progress(f"sweep {engine:6s} n={n:5d} NADEC {100 * pts[-1][1]:6.2f} %")
+                seconds.setdefault(engine, []).append(float(np.mean(times)))
+                _progress(f"sweep {engine:6s} n={n:5d} NADEC {100 * pts[-1][1]:6.2f} %  {np.mean(times):6.2f} s")
         sweep[engine] = pts
-    bic = float(np.mean([r.nadec for r in rows if r.method == "bicubic" and r.scene in {s.name for s in sim}]))
+    bic = float(np.mean([scene_nadec(s, s.base) for s in sim]))
     sweep_figure(os.path.join(out, "nadec_vs_superpixels.png"), sweep, bic, [s.name for s in sim])
-    return "![NADEC vs superpixels](nadec_vs_superpixels.png)"
+    lines = [
+        "# NADEC versus number of superpixels (Hach et al. 2016, Figure 9)",
+        "",
+        f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()} ({os.cpu_count()} cores).",
+        "The superpixel upscaler (`upscale(..., method='superpixel')`, its defaults) with every engine of",
+        "`SUPERPIXEL_METHODS`; NADEC in % averaged over " + ", ".join(f"`{s.name}`" for s in sim) + f"; bicubic: {100 * bic:.2f} %.",
+        "",
+        "| engine | " + " | ".join(str(n) for n in counts) + " |",
+        "|---|" + "---|" * len(counts),
+    ]
+    for engine, pts in sweep.items():
+        by = dict(pts)
+        lines.append(f"| {engine} | " + " | ".join(f"{100 * by[n]:.2f}" if n in by else "n/a" for n in counts) + " |")
+    lines += ["", "![NADEC vs superpixels](nadec_vs_superpixels.png)", ""]
+    _write_text(os.path.join(out, "superpixel_sweep.md"), "\n".join(lines))
 
 
 if __name__ == "__main__":  # pragma: no cover
