@@ -42,7 +42,10 @@ test: $(VENV)/.test
 	$(PY) -m pytest -q
 
 bench: $(VENV)/.test
-	$(VENV)/bin/depthkey bench
+	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/depthkey bench
+	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixels_speed.py --out benchmarks/results/superpixels_speed.md
+	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_ers_crs_speed.py --out benchmarks/results/ers_crs_speed.md
+	$(PY) benchmarks/bench_deep.py
 
 sample: $(VENV)/.test
 	$(PY) samples/make_sample.py --out samples

@@ -415,10 +415,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no noisy inputs")
     p.add_argument("--no-sweep", action="store_true", help="skip the NADEC-vs-superpixel-count sweep (Figure 9)")
     p.add_argument("--sweep-only", action="store_true", help="only the sweep (Figure 9), into superpixel_sweep.md")
+    p.add_argument("--superpixels-only", action="store_true",
+                   help="only the superpixel quality benchmark (boundary recall / UE vs Middlebury), superpixel_quality.md")
     args = p.parse_args(argv)
     methods = args.methods or list(UPSCALE_METHODS)
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()
+    if args.superpixels_only:
+        _progress(f"wrote {run_superpixel_quality(args.data, args.out)}")
+        return 0
     scenes = load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
     if args.sweep_only:
         _write_sweep(scenes, args.out, t_start)
@@ -452,6 +457,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_sweep and "superpixel" in methods:
         _write_sweep(scenes, args.out, t_start)
     md += ["", "The NADEC-versus-superpixel-count sweep (Figure 9) is in [superpixel_sweep.md](superpixel_sweep.md)."]
+    if not args.no_sweep and args.data and os.path.isdir(args.data):
+        run_superpixel_quality(args.data, args.out)
     _write_text(os.path.join(args.out, "upscaling.md"), "\n".join(md) + "\n")
     _progress(f"wrote {os.path.join(args.out, 'upscaling.md')} and figures in {args.out}")
     return 0
@@ -502,6 +509,103 @@ def _write_sweep(scenes: list[Scene], out: str, t_start: float) -> None:
         lines.append(f"| {engine} | " + " | ".join(f"{100 * by[n]:.2f}" if n in by else "n/a" for n in counts) + " |")
     lines += ["", "![NADEC vs superpixels](nadec_vs_superpixels.png)", ""]
     _write_text(os.path.join(out, "superpixel_sweep.md"), "\n".join(lines))
+
+
+def superpixel_quality_scenes(data_dir: str) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(name, scene-linear RGB, GT depth or inverse disparity) of the Middlebury scenes with GT."""
+    import cv2
+
+    from .color import decode_to_linear
+
+    out = []
+    for scene in MIDDLEBURY_2005:
+        folder = os.path.join(data_dir, "middlebury2005_fullsize_park_noisy", scene)
+        if not os.path.isdir(folder):
+            continue
+        bgr = _read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
+        v = _read_png(os.path.join(folder, f"{scene}_gth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
+        v = v[..., 0] if v.ndim == 3 else v
+        out.append((scene.replace("_big", ""), bgr, (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)))
+    for scene in ("Teddy", "Cones"):
+        folder = os.path.join(data_dir, "middlebury2003", scene)
+        if not os.path.isdir(folder):
+            continue
+        bgr = _read_png(os.path.join(folder, "im2.png"), cv2.IMREAD_COLOR)
+        d = _read_png(os.path.join(folder, "disp2.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
+        d = d[..., 0] if d.ndim == 3 else d
+        # depth ~ 1 / disparity (no calibration); 0 = unknown
+        out.append((scene.lower(), bgr, np.where(d > 0, 100.0 / np.maximum(d, 1e-6), np.nan).astype(np.float32)))
+    return [(n, decode_to_linear(b[..., ::-1].astype(np.float32) / 255.0, "srgb"), g) for n, b, g in out]
+
+
+def run_superpixel_quality(data_dir: str, out: str, *, counts=(500, 1000, 2000, 4000, 8000, 14000)) -> str:
+    """Boundary recall / undersegmentation error of every engine against Middlebury depth edges."""
+    import platform
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import (achievable_segmentation_accuracy, boundary_recall, corrected_undersegmentation_error,
+                          depth_edges, depth_segments, undersegmentation_error)
+    from .superpixels import SUPERPIXEL_METHODS, segment
+
+    scenes = superpixel_quality_scenes(data_dir)
+    if not scenes:
+        raise DepthKeyError(f"no Middlebury ground truth under {data_dir!r}")
+    res: dict[str, dict[int, list[tuple[float, float, float, float, float]]]] = {}
+    for name, rgb, gt in scenes:
+        seg = depth_segments(gt, threshold=0.03)
+        edges = depth_edges(gt, threshold=0.03)
+        for engine in SUPERPIXEL_METHODS:
+            for n in counts:
+                try:
+                    labels, dt = _timed(segment, rgb, method=engine, n_segments=n)
+                except DepthKeyError as exc:
+                    _progress(f"superpixels {engine} n={n} on {name}: {exc}")
+                    continue
+                vals = (boundary_recall(labels, edges), undersegmentation_error(labels, seg),
+                        corrected_undersegmentation_error(labels, seg), achievable_segmentation_accuracy(labels, seg), dt)
+                res.setdefault(engine, {}).setdefault(n, []).append(vals)
+                _progress(f"superpixels {name:8s} {engine:6s} n={n:5d} BR {vals[0]:.3f} UE {vals[1]:.3f} "
+                          f"CUE {vals[2]:.3f} ASA {vals[3]:.3f} {dt:6.2f} s")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for engine, by in res.items():
+        ns = sorted(by)
+        for ax, k, label in zip(axes, (0, 1, 2), ("boundary recall (2 px)", "undersegmentation error (Papon Eq. 5)",
+                                                   "corrected undersegmentation error")):
+            ax.plot(ns, [np.mean([v[k] for v in by[n]]) for n in ns], marker="o", label=engine)
+            ax.set_xscale("log")
+            ax.set_xlabel("number of superpixels")
+            ax.set_title(label, fontsize=10)
+            ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Superpixels against Middlebury depth edges (mean over " + ", ".join(n for n, _, _ in scenes) + ")", fontsize=10)
+    fig.tight_layout()
+    _savefig(fig, os.path.join(out, "superpixel_quality.png"))
+    lines = [
+        "# Superpixel quality against ground-truth depth edges",
+        "",
+        f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()} ({os.cpu_count()} cores). Scenes: "
+        + ", ".join(f"`{n}` ({g.shape[1]}x{g.shape[0]})" for n, _, g in scenes)
+        + " from `../shared/data/` (Middlebury 2005 full size, 2003 Teddy/Cones).",
+        "Ground truth: the depth discontinuities (relative depth jump > 3 %; 2003: inverse disparity, unknown",
+        "pixels excluded) and the connected segments between them. BR = boundary recall (2 px tolerance),",
+        "UE = undersegmentation error (Papon et al. Eq. 5), CUE = corrected UE (Morris et al.), ASA = achievable",
+        "segmentation accuracy; time = seconds per frame at these sizes (segmentation only). Means over scenes.",
+        "",
+        "| engine | n | BR | UE | CUE | ASA | s/frame |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for engine, by in res.items():
+        for n in sorted(by):
+            m = np.mean(np.array(by[n]), axis=0)
+            lines.append(f"| {engine} | {n} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | {m[3]:.4f} | {m[4]:.2f} |")
+    lines += ["", "![superpixel quality](superpixel_quality.png)", ""]
+    path = os.path.join(out, "superpixel_quality.md")
+    _write_text(path, "\n".join(lines))
+    return path
 
 
 if __name__ == "__main__":  # pragma: no cover
