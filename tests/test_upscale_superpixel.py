@@ -1,24 +1,36 @@
-"""The superpixel ML upscaler (Hach et al. 2016): edges at the colour edge, no in-between depths."""
+"""The superpixel ML upscaler (Hach et al. 2016) and its extensions: edges at the colour edge,
+no in-between depths, planes stay planes, invalid samples never leak."""
 
 import numpy as np
 import pytest
 
+from depthkey.errors import ParameterError
+from depthkey.sim import simulate_tof
 from depthkey.upscale import upscale
-from depthkey.upscale.superpixel import superpixel_modes
+from depthkey.upscale.interp import base_depth
+from depthkey.upscale.superpixel import PAPER, fast_lab, superpixel_modes
+
+NEAR, FAR = 1.5, 3.0
 
 
-def _offset_step(W=192, H=108, f=12, xe=101, near=1.5, far=3.0):
+def _offset_step(W=192, H=108, f=12, xe=101, near=NEAR, far=FAR, noise=0.0, seed=0):
     """Colour edge at x = xe (not on a ToF footprint boundary); ToF sees the mixed pixel."""
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     rgb = np.empty((H, W, 3), np.float32)
     rgb[:, :xe] = (0.6, 0.25, 0.1)
     rgb[:, xe:] = (0.1, 0.2, 0.45)
     rgb += rng.normal(0, 0.004, rgb.shape).astype(np.float32)
     gt = np.where(np.arange(W)[None, :] < xe, near, far).astype(np.float32) * np.ones((H, 1), np.float32)
-    from depthkey.sim import simulate_tof
-
-    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=0.0)
+    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=noise, seed=seed)
     return rgb, cap.depth, gt
+
+
+def _in_between(d, tol):
+    return ~((np.abs(d - NEAR) < tol) | (np.abs(d - FAR) < tol))
+
+
+def _edge_error(d, xe):
+    return np.abs(np.argmax(d > 0.5 * (NEAR + FAR), axis=1) - xe)
 
 
 def test_modes_hand_computed():
@@ -30,27 +42,199 @@ def test_modes_hand_computed():
     np.testing.assert_allclose(share, [0.75, 1.0])
 
 
-@pytest.mark.parametrize("segmentation", ["slic"])
-def test_offset_step_edge_lands_on_colour_edge(segmentation):
+@pytest.mark.parametrize("settings", [{}, PAPER], ids=["default", "paper"])
+def test_offset_step_edge_lands_on_colour_edge(settings):
     rgb, tof, gt = _offset_step()
     # superpixels several ToF pixels wide (the paper's regime): the modal depth is the plateau's
-    d = upscale(rgb, tof, method="superpixel", segmentation=segmentation, n_segments=16)
+    d = upscale(rgb, tof, method="superpixel", n_segments=16, **settings)
     # the mixed ToF column produced in-between depths ...
     assert ((tof > 1.6) & (tof < 2.9)).any()
     # ... but the superpixel result has none: every pixel is one of the two planes
-    assert np.all((np.abs(d - 1.5) < 0.02) | (np.abs(d - 3.0) < 0.02))
+    assert not _in_between(d, 0.02).any()
     # and the edge sits at the colour edge (x = 101) within a pixel on every row
-    edge = np.argmax(d > 2.25, axis=1)
-    assert np.all(np.abs(edge - 101) <= 1), np.unique(edge)
+    assert _edge_error(d, 101).max() <= 1
 
 
-def test_invalid_samples_never_leak():
+@pytest.mark.parametrize("noise", [0.0, 0.01])
+@pytest.mark.parametrize("xe", [97, 101, 106])
+def test_small_superpixels_no_in_between_depths(xe, noise):
+    # superpixels of one ToF pixel (12x12 px): the paper's vote is captured by the mixed
+    # footprint; with the extensions the edge is at the colour edge with no in-between depth
+    rgb, tof, gt = _offset_step(xe=xe, noise=noise)
+    n = tof.size
+    tol = 0.02 if noise == 0 else 0.15
+    d = upscale(rgb, tof, method="superpixel", n_segments=n)
+    assert not _in_between(d, tol).any()
+    assert _edge_error(d, xe).max() <= (1 if noise == 0 else 2)
+    paper = upscale(rgb, tof, method="superpixel", n_segments=n, **PAPER)
+    assert _in_between(paper, tol).sum() > 100
+
+
+def test_each_extension_alone_keeps_the_edge_hard():
+    rgb, tof, _ = _offset_step(xe=101)
+    for switch in (dict(votes="native"), dict(reject_flying=True), dict(ambiguous="split"), dict(surface="plane"),
+                   dict(neighbours=0.5), dict(votes="native", reject_flying=True)):
+        d = upscale(rgb, tof, method="superpixel", n_segments=16, **{**PAPER, **switch})
+        assert not _in_between(d, 0.02).any(), switch
+
+
+@pytest.mark.parametrize("segmentation", ["slic", "seeds", "ers", "crs"])
+def test_every_segmentation_engine(segmentation):
+    rgb, tof, _ = _offset_step(noise=0.01)
+    d = upscale(rgb, tof, method="superpixel", segmentation=segmentation, n_segments=144)
+    assert not _in_between(d, 0.15).any()
+    if segmentation != "seeds":  # SEEDS' block grid does not follow this edge to the pixel
+        assert _edge_error(d, 101).max() <= 1
+
+
+def _slanted_plane(noise=0.01, seed=1):
+    H, W, f = 216, 384, 12
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W]
+    gt = (2.0 + 0.002 * xx + 0.0015 * yy).astype(np.float32)  # 2.0 .. 3.1 m
+    rgb = (0.3 + 0.1 * rng.random((H, W, 3))).astype(np.float32)  # texture, no edges
+    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=noise, seed=seed)
+    inner = np.zeros((H, W), bool)
+    inner[f:-f, f:-f] = True
+    sample_noise = float(np.nanstd(cap.depth - gt[f // 2::f, f // 2::f]))
+    return rgb, cap.depth, gt, inner, sample_noise
+
+
+def test_slanted_plane_stays_a_plane():
+    rgb, tof, gt, inner, sample_noise = _slanted_plane()
+    d = upscale(rgb, tof, method="superpixel", surface="plane")
+    res = (d - gt)[inner]
+    # the residual is within the noise of the plane fit (well below one sample's noise) ...
+    assert np.sqrt(np.mean(res**2)) < 0.5 * sample_noise
+    # ... without steps: (all but a superpixel dominated by a 4-sigma noise sample) within
+    # two sample noise stds of the plane
+    assert np.percentile(np.abs(res), 99.5) < 2 * sample_noise
+    # the constant surface puts a staircase into it
+    c = upscale(rgb, tof, method="superpixel", surface="constant")
+    assert np.sqrt(np.mean(((c - gt)[inner]) ** 2)) > 1.5 * np.sqrt(np.mean(res**2))
+
+
+def test_noise_free_plane_is_exact():
+    rgb, tof, gt, inner, _ = _slanted_plane(noise=0.0)
+    d = upscale(rgb, tof, method="superpixel")
+    assert np.abs(d - gt)[inner].max() < 2e-3
+
+
+@pytest.mark.parametrize("settings", [{}, PAPER], ids=["default", "paper"])
+def test_invalid_samples_never_leak(settings):
     rgb, tof, _ = _offset_step()
     tof = tof.copy()
-    tof[3:5, 2:4] = np.nan
-    d = upscale(rgb, tof, method="superpixel", n_segments=16)
+    tof[3:5, 2:4] = np.nan  # inside the near plane
+    tof[2:6, 8] = np.nan  # the mixed column itself: its hole filling would mix both sides
+    d = upscale(rgb, tof, method="superpixel", n_segments=16, **settings)
     assert np.all(np.isfinite(d))
-    assert np.all((np.abs(d - 1.5) < 0.02) | (np.abs(d - 3.0) < 0.02))
+    assert not _in_between(d, 0.02).any()
+
+
+def test_region_without_data_is_nan_and_has_no_confidence():
+    rgb, tof, _ = _offset_step()
+    tof = tof.copy()
+    tof[:, 12:] = np.nan  # beyond hole_radius = 2 samples from any valid one
+    d, conf = upscale(rgb, tof, method="superpixel", hole_radius=2, return_confidence=True)
+    assert np.isnan(d[:, 15 * 12:]).all()
+    assert (conf[:, 15 * 12:] == 0).all()
+    assert np.isfinite(d[:, :8 * 12]).all()
+
+
+def test_paper_path_is_the_histogram_mode_of_the_base():
+    rgb, tof, _ = _offset_step(noise=0.01)
+    labels = (np.arange(rgb.shape[1])[None, :] // 20 + 10 * (np.arange(rgb.shape[0])[:, None] // 27)).astype(np.int32)
+    lo, hi = float(np.nanmin(tof)), float(np.nanmax(tof))
+    base = base_depth(tof, rgb.shape[:2])[0]
+    base = np.where((base >= lo) & (base <= hi), base, np.nan)  # the cubic overshoot is no vote
+    for bins in (64, 1024):
+        d = upscale(rgb, tof, method="superpixel", labels=labels, bins=bins, **PAPER)
+        est, _ = superpixel_modes(labels, base, bins=bins, value_range=(lo, hi))
+        np.testing.assert_allclose(d, est[labels], atol=1e-6)
+
+
+def test_bimodal_superpixel_is_split_at_the_colour_edge():
+    rgb, tof, _ = _offset_step(noise=0.0)
+    H, W = rgb.shape[:2]
+    x = np.arange(W)[None, :] * np.ones((H, 1), int)
+    labels = np.where(x < 84, 0, np.where(x < 120, 1, 2)).astype(np.int32)  # 1 straddles x = 101
+    d = upscale(rgb, tof, method="superpixel", labels=labels)
+    assert _edge_error(d, 101).max() <= 1
+    assert not _in_between(d, 0.02).any()
+    off = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous="off")
+    assert len(np.unique(off[:, 84:120].round(3))) == 1  # one value for the whole superpixel
+
+
+def test_superpixel_without_votes_takes_its_most_similar_neighbour():
+    rgb, tof, _ = _offset_step(noise=0.0)
+    tof = tof.copy()
+    H, W = rgb.shape[:2]
+    tof[2:7, 10:13] = np.nan  # a hole in the far plane, x = 120..155
+    rgb[30:70, 126:150] = (0.6, 0.25, 0.1)  # ... with a patch the near plane's colour,
+    rgb[30:70, 110:126] = (0.1, 0.2, 0.45)
+    labels = np.zeros((H, W), np.int32)
+    labels[:, 101:] = 1
+    labels[30:70, 126:150] = 2  # its own superpixel, enclosed by the far one
+    labels[30:70, 110:126] = 3
+    d, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_confidence=True)
+    # superpixel 2 has no vote; its only neighbour is the far plane: it takes its surface
+    assert np.allclose(d[40, 130], FAR, atol=0.02)
+    assert conf[40, 130] == 0.0
+    assert np.isfinite(d).all()
+
+
+def test_confidence_is_the_share_of_the_winning_mode():
+    rgb, tof, _ = _offset_step(noise=0.0)
+    d, labels, conf = upscale(rgb, tof, method="superpixel", n_segments=16, return_labels=True,
+                              return_confidence=True)
+    assert conf.shape == d.shape and conf.dtype == np.float32
+    assert conf.min() >= 0.0 and conf.max() <= 1.0
+    assert np.allclose(conf[:, :60], 1.0)  # interior superpixels: every vote in the mode
+    assert conf[:, 90:112].min() < 1.0  # the flying column's votes disagree
+    _, conf_p = upscale(rgb, tof, method="superpixel", n_segments=16, return_confidence=True, **PAPER)
+    assert np.allclose(conf_p[:, :60], 1.0)
+
+
+def test_confidence_of_the_sensor_rejects_mixed_samples():
+    rgb, tof, _ = _offset_step(noise=0.0)
+    conf = np.ones_like(tof)
+    conf[:, 8] = 0.2  # the mixed column, as the phasor coherence reports it
+    d = upscale(rgb, tof, method="superpixel", confidence=conf, n_segments=tof.size)
+    assert not _in_between(d, 0.02).any()
+    with pytest.raises(ParameterError):
+        upscale(rgb, tof, method="superpixel", confidence=conf[:-1])
+
+
+def test_preview_setting():
+    rgb, tof, _ = _offset_step(noise=0.01)
+    d = upscale(rgb, tof, method="superpixel", preview=True)
+    assert not _in_between(d, 0.15).any()
+    assert _edge_error(d, 101).max() <= 2
+    d3 = upscale(rgb[:-1, :-3], tof, method="superpixel", scale=2, iterations=2)  # odd sizes
+    assert d3.shape == rgb[:-1, :-3].shape[:2] and np.isfinite(d3).all()
+
+
+def test_inputs_not_modified_and_outputs_typed():
+    rgb, tof, _ = _offset_step(noise=0.01)
+    rgb0, tof0 = rgb.copy(), tof.copy()
+    d, labels = upscale(rgb, tof, method="superpixel", return_labels=True)
+    assert np.array_equal(rgb, rgb0) and np.array_equal(tof, tof0, equal_nan=True)
+    assert d.dtype == np.float32 and d.shape == rgb.shape[:2]
+    assert labels.dtype == np.int32 and labels.shape == rgb.shape[:2]
+
+
+def test_fast_lab_matches_depthkey_color():
+    from depthkey.color import rgb_to_lab
+
+    rng = np.random.default_rng(0)
+    rgb = np.concatenate([rng.random((20, 30, 3)), 4 * rng.random((20, 30, 3)), rng.random((20, 30, 3)) * 0.01], 0)
+    rgb = rgb.astype(np.float32)
+    rgb[0, 0] = (-0.01, 0.5, 0.2)
+    _, lab = fast_lab(rgb)
+    np.testing.assert_allclose(lab, rgb_to_lab(rgb), atol=2e-3)
+    small, lab2 = fast_lab(rgb, scale=2)
+    assert small.shape == (30, 15, 3)
+    np.testing.assert_allclose(small[0, 0], rgb[:2, :2].mean((0, 1)), rtol=1e-5)
 
 
 def test_given_labels_and_bins_validation():
@@ -59,9 +243,22 @@ def test_given_labels_and_bins_validation():
     labels[:, 101:] = 1
     d = upscale(rgb, tof, method="superpixel", labels=labels, bins=64)
     assert abs(d[0, 0] - 1.5) < 0.02 and abs(d[0, -1] - 3.0) < 0.02
-    from depthkey.errors import ParameterError
-
-    with pytest.raises(ParameterError):
-        upscale(rgb, tof, method="superpixel", bins=1)
-    with pytest.raises(ParameterError):
-        upscale(rgb, tof, method="superpixel", labels=labels[:10])
+    for bad in (
+        dict(bins=1),
+        dict(bins=70000),
+        dict(labels=labels[:10]),
+        dict(labels=labels - 1),
+        dict(labels=labels.astype(np.float32)),
+        dict(surface="curved"),
+        dict(votes="bilinear"),
+        dict(ambiguous="yes"),
+        dict(reject_flying="yes"),
+        dict(support=-1),
+        dict(tolerance=0),
+        dict(scale=0),
+        dict(iterations=0),
+        dict(segmentation="watershed"),
+        dict(neighbours=-1),
+    ):
+        with pytest.raises(ParameterError):
+            upscale(rgb, tof, method="superpixel", **bad)

@@ -1,27 +1,259 @@
-"""Superpixel maximum-likelihood depth upscaling (Hach et al. 2016).
+"""Superpixel maximum-likelihood depth upscaling (Hach et al. 2016), and beyond.
 
+The paper's method
+------------------
 The RGB frame is segmented into superpixels; the segmentation is transferred to the naively
 (bicubic) upscaled depth; each superpixel gets the maximum-likelihood depth of its ensemble,
-the mode of its depth histogram, assigned to the whole region. Depth edges then lie on
-superpixel boundaries, which follow RGB edges, and flying pixels, which are rare and spread
-over the histogram's tail, never win the vote.
+the mode of its depth histogram, assigned to the whole region (Hach et al., section
+"Approach", Fig. 4). Depth edges then lie on superpixel boundaries, which follow RGB edges,
+and flying pixels, spread over the histogram's tail, rarely win the vote. The histogram has
+``bins`` equal bins over the frame's valid depth range (the paper: 64-1024); the estimate is
+the mean of the votes in the modal bin (a refinement of the bin centre that removes the
+quantisation step). Invalid ToF samples never vote: a base pixel votes only when the 2x2
+samples bracketing it are all valid. :data:`PAPER` selects exactly this.
 
-The histogram has ``bins`` equal bins spanning the valid depth range of the frame (the paper
-uses 64-1024); the estimate is the mean of the samples in the modal bin (a refinement of the
-bin centre that removes the quantisation step). NaN samples of the base never vote; a
-superpixel without any valid sample stays NaN.
+Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
+-------------------------------------------------------------------------
+``votes="native"`` (or ``"nearest"``)
+    Vote with the native ToF samples instead of the bicubic base, whose interpolation itself
+    creates in-between depths. A superpixel's ensemble is the samples around it, each
+    weighted by the sum over the superpixel's pixels of the pixel's bilinear (tent) weight of
+    the sample (``"native"``), or by the number of its pixels in the sample's
+    nearest-neighbour footprint (``"nearest"``). The tent weights let a pixel near a
+    footprint border vote for both samples, so a superpixel that only touches the edge of a
+    straddling footprint is not captured by it.
+``reject_flying=True``
+    Mixed ToF samples, found in the low-resolution domain (:func:`depthkey.facets.flying_pixels`:
+    between their neighbours' surfaces across a depth jump and continuing neither side's
+    surface -- a local, line-wise form of the plane consistency of the depth facets of Morris
+    et al. 2016; with ``confidence`` given, also low confidence between two surfaces), never
+    vote. With base votes, a base pixel whose 2x2 bracketing samples hold a flying sample does
+    not vote.
+``neighbours > 0``
+    The adjacent superpixels' own modes support the superpixel's votes they agree with (within
+    the noise tolerance), each with the weight ``neighbours * exp(-dLab^2 / (2 colour_sigma^2))``:
+    the winning vote maximises ``own support * (1 + neighbour support)``, so a superpixel whose
+    own samples are split across an edge follows the neighbours whose mean CIE L*a*b* colour
+    it shares, but never takes a depth none of its own samples measured.
+
+``surface="plane"``
+    A robust plane per superpixel instead of a constant: iteratively reweighted least squares
+    (Tukey's biweight, cut-off ``tukey`` tolerances) on the votes near the mode; the support
+    is the superpixel's own samples plus, with native votes, the samples of its sample
+    bounding box dilated by ``support`` samples that lie on a smooth surface (no depth jump
+    in their second differences), weighted ``ring_weight`` footprints each, so that small
+    superpixels of one ToF pixel still get a well-determined, noise-averaged plane. The
+    start slopes come from the depth facet (Morris et al.) of the modal sample, or from the
+    least-squares plane of the own votes when they lie on one. A plane is kept only if it
+    explains at least as much of the own vote as the constant, stays on the mode and keeps
+    the local slopes (no plane tilted across a jump); it is clamped to the range it takes over
+    its inlier support and to one sample's rise past the own votes (no extrapolation).
+``ambiguous="split"``
+    A superpixel without votes (all invalid or flying) takes the surface of the measured
+    superpixel reached through the chain of most similar mean colours (seeded region growing
+    on the adjacency graph, in Prim order); a superpixel whose own votes are bimodal (a
+    second mode beyond two tolerances holding at least ``ambiguous_share`` of the votes: it
+    straddles a depth edge) is split by a two-means clustering of its pixels in L*a*b* and
+    position, seeded by the two depth modes, the second part taking the neighbour surface
+    that matches the second mode.
+``return_confidence=True``
+    Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
+    (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
+    superpixel had no valid vote and took its surface from a neighbour.
+
+With any refinement on, the mode is a Parzen window of the width of the noise tolerance
+(the histogram's half bin width at least) instead of the histogram's modal bin, moved to the
+density peak by mean shift; the paper's estimate (all off) is the modal bin's mean. The noise
+tolerance is ``max(tolerance * sigma_rel * z, 2 mm)`` with ``sigma_rel`` the relative noise of
+the ToF frame, estimated robustly (:func:`depthkey.facets.estimate_noise`).
+
+Speed (``benchmarks/bench_superpixel_upscale.py``, 1920x1080 + 160x90, 14,400 superpixels, two
+shared cores): about 130 ms per frame, of which our SLIC takes 70 ms and the L*a*b*
+conversion 11 ms; the rest is numba (parallel) and scans the full-resolution label map a few
+times. ``preview=True`` segments at half resolution with three SLIC iterations
+(:data:`PREVIEW`) and computes the superpixel statistics on that label map (one work pixel
+per 2x2 output pixels): about 50 ms per frame. The output is always at the full raster.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from depthkey.errors import ParameterError
 
-from .interp import HOLE_RADIUS, base_depth, check_inputs, check_number, finish
+from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample
 
-__all__ = ["superpixel", "superpixel_modes"]
+__all__ = [
+    "PAPER",
+    "PREVIEW",
+    "SURFACES",
+    "VOTES",
+    "AMBIGUOUS",
+    "superpixel",
+    "superpixel_modes",
+    "fast_lab",
+]
+
+#: Surface models per superpixel.
+SURFACES = ("plane", "constant")
+#: Vote sources: native samples with tent weights, native samples over nearest-neighbour
+#: footprints, the bicubic base (the paper).
+VOTES = ("native", "nearest", "base")
+#: Treatments of ambiguous superpixels.
+AMBIGUOUS = ("split", "off")
+
+#: The plain method of Hach et al. 2016 (every extension off).
+PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0)
+
+#: What ``preview=True`` means: segmentation at half resolution, three SLIC iterations.
+PREVIEW = dict(scale=2, iterations=3)
+
+_OK, _BIMODAL, _NOVOTE = 0, 1, 2
+_MIN_TOL = 0.002  # metres: the smallest noise tolerance
+_RING_SMOOTH = 2.0  # a support sample's second differences stay within this many tolerances
+_NB_CAP = 32  # adjacent superpixels kept per superpixel
+
+
+# --------------------------------------------------------------------------------------
+# colour: scene-linear Rec.709 -> CIE L*a*b* (D65), fast (table of the CIE f function)
+
+_M709 = np.array(
+    [
+        [0.4123907992659595, 0.3575843393838780, 0.1804807884018343],
+        [0.2126390058715104, 0.7151686787677559, 0.0721923153607337],
+        [0.0193308187155918, 0.1191947797946260, 0.9505321522496606],
+    ]
+)
+_M709_N = np.ascontiguousarray(_M709 / _M709.sum(axis=1)[:, None], dtype=np.float32)  # / white
+_LUT_N = 16384
+_t = np.linspace(0.0, 1.0, _LUT_N + 1)
+_EPS, _KAPPA = 216.0 / 24389.0, 24389.0 / 27.0
+_LUT = np.where(_t > _EPS, np.cbrt(_t), (_KAPPA * _t + 16.0) / 116.0).astype(np.float32)
+del _t
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _flab(t, lut):
+    """CIE f(t) = t^(1/3) above (6/29)^3, linear below; t < 0 clipped (as depthkey.color)."""
+    if t <= np.float32(0.0):
+        return lut[0]
+    u = t * np.float32(_LUT_N)
+    if u >= np.float32(_LUT_N):
+        return np.float32(np.cbrt(t))
+    i = int(u)
+    fr = u - np.float32(i)
+    return lut[i] + fr * (lut[i + 1] - lut[i])
+
+
+@njit(cache=True, inline="always", fastmath=True)
+def _to_lab(r, g, b, m, lut, lab, y, x):
+    fx = _flab(m[0, 0] * r + m[0, 1] * g + m[0, 2] * b, lut)
+    fy = _flab(m[1, 0] * r + m[1, 1] * g + m[1, 2] * b, lut)
+    fz = _flab(m[2, 0] * r + m[2, 1] * g + m[2, 2] * b, lut)
+    lab[y, x, 0] = np.float32(116.0) * fy - np.float32(16.0)
+    lab[y, x, 1] = np.float32(500.0) * (fx - fy)
+    lab[y, x, 2] = np.float32(200.0) * (fy - fz)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _lab_kernel(rgb, m, lut, lab):  # pragma: no cover - numba
+    H, W, _ = rgb.shape
+    for y in prange(H):
+        for x in range(W):
+            _to_lab(rgb[y, x, 0], rgb[y, x, 1], rgb[y, x, 2], m, lut, lab, y, x)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _lab_down_kernel(rgb, s, m, lut, small, lab):  # pragma: no cover - numba
+    """Box-downsample ``rgb`` by ``s`` into ``small`` and convert it to L*a*b* ``lab``."""
+    H, W, _ = rgb.shape
+    h, w, _ = lab.shape
+    if s == 2 and H % 2 == 0 and W % 2 == 0:
+        q = np.float32(0.25)
+        for y in prange(h):
+            y0 = 2 * y
+            for x in range(w):
+                x0 = 2 * x
+                r = q * (rgb[y0, x0, 0] + rgb[y0, x0 + 1, 0] + rgb[y0 + 1, x0, 0] + rgb[y0 + 1, x0 + 1, 0])
+                g = q * (rgb[y0, x0, 1] + rgb[y0, x0 + 1, 1] + rgb[y0 + 1, x0, 1] + rgb[y0 + 1, x0 + 1, 1])
+                b = q * (rgb[y0, x0, 2] + rgb[y0, x0 + 1, 2] + rgb[y0 + 1, x0, 2] + rgb[y0 + 1, x0 + 1, 2])
+                small[y, x, 0] = r
+                small[y, x, 1] = g
+                small[y, x, 2] = b
+                _to_lab(r, g, b, m, lut, lab, y, x)
+        return
+    for y in prange(h):
+        for x in range(w):
+            r = np.float32(0.0)
+            g = np.float32(0.0)
+            b = np.float32(0.0)
+            n = 0
+            for yy in range(y * s, min(H, y * s + s)):
+                for xx in range(x * s, min(W, x * s + s)):
+                    r += rgb[yy, xx, 0]
+                    g += rgb[yy, xx, 1]
+                    b += rgb[yy, xx, 2]
+                    n += 1
+            inv = np.float32(1.0) / np.float32(n)
+            r *= inv
+            g *= inv
+            b *= inv
+            small[y, x, 0] = r
+            small[y, x, 1] = g
+            small[y, x, 2] = b
+            _to_lab(r, g, b, m, lut, lab, y, x)
+
+
+def fast_lab(rgb, *, scale: int = 1):
+    """Scene-linear Rec.709 RGB -> CIE L*a*b* (D65), optionally box-downsampled first.
+
+    The conversion of :func:`depthkey.color.rgb_to_lab` (CIE 15:2004, Eq. 8.3-8.8, negative
+    tristimulus values clipped) to within 2e-4 L*a*b* units, with the cube-root function
+    tabulated (16384 linear segments on [0, 1], exact above), several times faster.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) float32
+        Scene-linear Rec.709 RGB (finite).
+    scale : int
+        Box-downsampling factor applied before the conversion (1 = none).
+
+    Returns
+    -------
+    small : (ceil(H / scale), ceil(W / scale), 3) float32
+        The downsampled RGB (``rgb`` itself when ``scale == 1``).
+    lab : same shape, float32
+        L*, a*, b*.
+    """
+    rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    H, W = rgb.shape[:2]
+    s = int(scale)
+    if s == 1:
+        lab = np.empty((H, W, 3), np.float32)
+        _lab_kernel(rgb, _M709_N, _LUT, lab)
+        return rgb, lab
+    h, w = -(-H // s), -(-W // s)
+    small = np.empty((h, w, 3), np.float32)
+    lab = np.empty((h, w, 3), np.float32)
+    _lab_down_kernel(rgb, s, _M709_N, _LUT, small, lab)
+    return small, lab
+
+
+@njit(cache=True, parallel=True)
+def _upsample_labels(small, s, H, W):  # pragma: no cover - numba
+    out = np.empty((H, W), np.int32)
+    for y in prange(H):
+        ys = y // s
+        for x in range(W):
+            out[y, x] = small[ys, x // s]
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# the paper's estimator on a dense vote map (kept as a public helper)
 
 
 @njit(cache=True)
@@ -77,8 +309,8 @@ def _modes(labels, values, n, bins, lo, hi):  # pragma: no cover - numba
     return est, share
 
 
-def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256):
-    """Maximum-likelihood (histogram mode) depth of every superpixel.
+def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256, value_range=None):
+    """Maximum-likelihood (histogram mode) depth of every superpixel (Hach et al. 2016).
 
     Parameters
     ----------
@@ -88,6 +320,8 @@ def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256):
         Depth in metres at the same raster (NaN = no vote).
     bins : int
         Histogram bins over the frame's valid depth range.
+    value_range : (float, float), optional
+        ``(lo, hi)`` of the histogram in metres; default the valid range of ``depth``.
 
     Returns
     -------
@@ -95,6 +329,16 @@ def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256):
         Depth per superpixel in metres (NaN where it has no valid sample).
     share : (n,) float32
         Share of the superpixel's votes in the winning bin (a confidence).
+
+    Raises
+    ------
+    ParameterError
+        Mismatched shapes or negative labels.
+
+    References
+    ----------
+    T. Hach, J. Steurer, S. Knob, "High-Fidelity Time-of-Flight Edge Sampling Using
+    Superpixels", IS&T Electronic Imaging 2016, section "Approach", Fig. 4.
     """
     labels = np.ascontiguousarray(labels, dtype=np.int32)
     depth = np.ascontiguousarray(depth, dtype=np.float32)
@@ -106,8 +350,986 @@ def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256):
     valid = np.isfinite(depth)
     if not valid.any():
         return np.full(n, np.nan, np.float32), np.zeros(n, np.float32)
-    lo, hi = float(depth[valid].min()), float(depth[valid].max())
+    if value_range is None:
+        lo, hi = float(depth[valid].min()), float(depth[valid].max())
+    else:
+        lo, hi = (float(v) for v in value_range)
     return _modes(labels, depth, n, int(bins), lo, hi)
+
+
+# --------------------------------------------------------------------------------------
+# kernels of the extended method: superpixel statistics (raster order, no pixel lists)
+
+
+@njit(cache=True, parallel=True)
+def _label_stats(labels, n, lab_img, xl, yl, use_lab, n_chunks):  # pragma: no cover - numba
+    """Pixel count, centroid (pixels, centres at +0.5), bounding box and mean L*a*b* per label.
+
+    Row chunks walk the runs of equal labels, accumulate privately and are reduced in a
+    fixed order (thread-count independent). ``xl`` / ``yl`` map pixel columns / rows to
+    ``lab_img``.
+    """
+    H, W = labels.shape
+    rows = (H + n_chunks - 1) // n_chunks
+    acc = np.zeros((n_chunks, n, 6), np.float64)  # count, x, y, L, a, b
+    box = np.empty((n_chunks, n, 4), np.int64)
+    for c in prange(n_chunks):
+        for lab in range(n):
+            box[c, lab, 0] = H
+            box[c, lab, 1] = -1
+            box[c, lab, 2] = W
+            box[c, lab, 3] = -1
+        for y in range(c * rows, min(H, (c + 1) * rows)):
+            ly = yl[y]
+            x = 0
+            while x < W:
+                lab = labels[y, x]
+                x1 = x + 1
+                while x1 < W and labels[y, x1] == lab:
+                    x1 += 1
+                k = x1 - x
+                acc[c, lab, 0] += k
+                acc[c, lab, 1] += k * (x + x1) * 0.5  # sum of the pixel centres x + 0.5
+                acc[c, lab, 2] += k * (y + 0.5)
+                if use_lab:
+                    s0 = 0.0
+                    s1 = 0.0
+                    s2 = 0.0
+                    for xx in range(x, x1):
+                        lx = xl[xx]
+                        s0 += lab_img[ly, lx, 0]
+                        s1 += lab_img[ly, lx, 1]
+                        s2 += lab_img[ly, lx, 2]
+                    acc[c, lab, 3] += s0
+                    acc[c, lab, 4] += s1
+                    acc[c, lab, 5] += s2
+                if y < box[c, lab, 0]:
+                    box[c, lab, 0] = y
+                box[c, lab, 1] = y
+                if x < box[c, lab, 2]:
+                    box[c, lab, 2] = x
+                if x1 - 1 > box[c, lab, 3]:
+                    box[c, lab, 3] = x1 - 1
+                x = x1
+    count = np.zeros(n, np.int64)
+    cen = np.zeros((n, 2), np.float64)
+    mlab = np.zeros((n, 3), np.float64)
+    pbox = np.empty((n, 4), np.int64)
+    for lab in prange(n):
+        s = np.zeros(6, np.float64)
+        b0, b1, b2, b3 = H, -1, W, -1
+        for c in range(n_chunks):
+            for d in range(6):
+                s[d] += acc[c, lab, d]
+            b0 = min(b0, box[c, lab, 0])
+            b1 = max(b1, box[c, lab, 1])
+            b2 = min(b2, box[c, lab, 2])
+            b3 = max(b3, box[c, lab, 3])
+        k = int(s[0])
+        count[lab] = k
+        pbox[lab, 0] = b0
+        pbox[lab, 1] = b1
+        pbox[lab, 2] = b2
+        pbox[lab, 3] = b3
+        if k > 0:
+            cen[lab, 0] = s[1] / k
+            cen[lab, 1] = s[2] / k
+            mlab[lab, 0] = s[3] / k
+            mlab[lab, 1] = s[4] / k
+            mlab[lab, 2] = s[5] / k
+    return count, cen, pbox, mlab
+
+
+@njit(cache=True, parallel=True)
+def _ensembles(labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote,
+               base_all, mode):  # pragma: no cover - numba
+    """The vote ensemble of every superpixel, in compressed rows (see the module notes).
+
+    ``mode`` 0: base pixels (one entry per pixel, weight 1 where its bracket is valid);
+    1: native samples over nearest-neighbour footprints; 2: native samples, tent weights.
+    An entry's ``val`` is NaN where it may not vote (flying); ``w_all`` sums the weights of
+    all valid entries (the confidence's denominator), ``w_vote`` of the voting ones.
+
+    Returns ``(e_start, val, wgt, ex, ey, smp, w_all, w_vote, sbox)``.
+    """
+    n = count.shape[0]
+    h, w = vote.shape
+    sbox = np.zeros((n, 4), np.int64)
+    size = np.zeros(n + 1, np.int64)
+    for lab in range(n):
+        if count[lab] == 0:
+            sbox[lab, 1] = -1
+            sbox[lab, 3] = -1
+            continue
+        a, b, c, d = iy[pbox[lab, 0]], iy[pbox[lab, 1]], ix[pbox[lab, 2]], ix[pbox[lab, 3]]
+        if mode == 2:
+            a = max(0, min(a, i0[pbox[lab, 0]]))
+            b = min(h - 1, max(b, i0[pbox[lab, 1]] + 1))
+            c = max(0, min(c, j0[pbox[lab, 2]]))
+            d = min(w - 1, max(d, j0[pbox[lab, 3]] + 1))
+        sbox[lab, 0] = a
+        sbox[lab, 1] = b
+        sbox[lab, 2] = c
+        sbox[lab, 3] = d
+        size[lab + 1] = count[lab] if mode == 0 else (b - a + 1) * (d - c + 1)
+    e_start = np.cumsum(size)
+    m = e_start[n]
+    val = np.full(m, np.nan, np.float64)
+    wgt = np.zeros(m, np.float64)
+    ex = np.zeros(m, np.float64)
+    ey = np.zeros(m, np.float64)
+    smp = np.full(m, -1, np.int64)
+    w_all = np.zeros(n, np.float64)
+    w_vote = np.zeros(n, np.float64)
+    for lab in prange(n):
+        if count[lab] == 0:
+            continue
+        e0 = e_start[lab]
+        sy0, sx0 = sbox[lab, 0], sbox[lab, 2]
+        bw = sbox[lab, 3] - sx0 + 1
+        k = e0
+        for y in range(pbox[lab, 0], pbox[lab, 1] + 1):
+            for x in range(pbox[lab, 2], pbox[lab, 3] + 1):
+                if labels[y, x] != lab:
+                    continue
+                if mode == 0:
+                    if base_all[y, x]:
+                        wgt[k] = 1.0
+                        val[k] = base[y, x] if base_vote[y, x] else np.nan
+                    ex[k] = j0[x] + tx[x]
+                    ey[k] = i0[y] + ty[y]
+                    k += 1
+                elif mode == 1:
+                    wgt[e0 + (iy[y] - sy0) * bw + (ix[x] - sx0)] += 1.0
+                else:
+                    a0 = i0[y]
+                    b0 = j0[x]
+                    wy1 = ty[y]
+                    wx1 = tx[x]
+                    for di in range(2):
+                        i = min(max(a0 + di, 0), h - 1)
+                        wy = wy1 if di == 1 else 1.0 - wy1
+                        for dj in range(2):
+                            j = min(max(b0 + dj, 0), w - 1)
+                            wx = wx1 if dj == 1 else 1.0 - wx1
+                            wgt[e0 + (i - sy0) * bw + (j - sx0)] += wx * wy
+        if mode != 0:
+            for i in range(sy0, sbox[lab, 1] + 1):
+                for j in range(sx0, sbox[lab, 3] + 1):
+                    e = e0 + (i - sy0) * bw + (j - sx0)
+                    ex[e] = j
+                    ey[e] = i
+                    smp[e] = i * w + j
+                    if allv[i, j] != allv[i, j]:
+                        wgt[e] = 0.0  # invalid: neither a vote nor part of the denominator
+                    else:
+                        val[e] = vote[i, j]
+        wa = 0.0
+        wv = 0.0
+        for e in range(e0, e_start[lab + 1]):
+            wa += wgt[e]
+            if val[e] == val[e]:
+                wv += wgt[e]
+        w_all[lab] = wa
+        w_vote[lab] = wv
+    return e_start, val, wgt, ex, ey, smp, w_all, w_vote, sbox
+
+
+@njit(cache=True, inline="always")
+def _link(nb, n_nb, a, b, cap):
+    k = n_nb[a]
+    for u in range(k):
+        if nb[a, u] == b:
+            return
+    if k < cap:
+        nb[a, k] = b
+        n_nb[a] = k + 1
+
+
+@njit(cache=True, parallel=True)
+def _adjacency(labels, n, cap, n_chunks):  # pragma: no cover - numba
+    """Up to ``cap`` distinct 4-adjacent labels of every label.
+
+    Row chunks collect the label changes between horizontal and vertical neighbours into
+    private lists, merged in a fixed order.
+    """
+    H, W = labels.shape
+    rows = (H + n_chunks - 1) // n_chunks
+    pnb = np.full((n_chunks, n, cap), -1, np.int32)
+    pn = np.zeros((n_chunks, n), np.int32)
+    for c in prange(n_chunks):
+        nbc = pnb[c]
+        nc = pn[c]
+        pa = -1
+        pb = -1
+        for y in range(c * rows, min(H, (c + 1) * rows)):
+            for x in range(W - 1):
+                a = labels[y, x]
+                b = labels[y, x + 1]
+                if a != b:
+                    _link(nbc, nc, a, b, cap)
+                    _link(nbc, nc, b, a, cap)
+            if y + 1 < H:
+                for x in range(W):
+                    a = labels[y, x]
+                    b = labels[y + 1, x]
+                    if a != b and (a != pa or b != pb):  # runs along a boundary repeat the pair
+                        _link(nbc, nc, a, b, cap)
+                        _link(nbc, nc, b, a, cap)
+                        pa = a
+                        pb = b
+    nb = np.full((n, cap), -1, np.int32)
+    n_nb = np.zeros(n, np.int32)
+    for lab in prange(n):
+        for c in range(n_chunks):
+            for u in range(pn[c, lab]):
+                _link(nb, n_nb, lab, pnb[c, lab, u], cap)
+    return nb, n_nb
+
+
+# --------------------------------------------------------------------------------------
+# kernels: the estimate per superpixel
+
+
+@njit(cache=True, inline="always")
+def _tol(z, k_sigma, t_min):
+    t = k_sigma * z
+    return t if t > t_min else t_min
+
+
+@njit(cache=True, inline="always")
+def _bin(v, lo, scale, bins):
+    b = int((v - lo) * scale)
+    if b >= bins:
+        b = bins - 1
+    elif b < 0:
+        b = 0
+    return b
+
+
+@njit(cache=True)
+def _mode(val, wgt, use, k, lo, scale, bins, hist):
+    """Modal histogram bin of the entries ``use[:k]``; returns (mean of its votes, its weight).
+
+    Ties go to the nearer bin. ``hist`` is a zeroed scratch of ``bins`` floats, left zeroed.
+    """
+    best_b = -1
+    best_w = -1.0
+    for e in range(k):
+        if use[e]:
+            hist[_bin(val[e], lo, scale, bins)] += wgt[e]
+    for e in range(k):
+        if use[e]:
+            b = _bin(val[e], lo, scale, bins)
+            hw = hist[b]
+            if hw > best_w or (hw == best_w and b < best_b):
+                best_w = hw
+                best_b = b
+    acc = 0.0
+    ws = 0.0
+    for e in range(k):
+        if use[e]:
+            b = _bin(val[e], lo, scale, bins)
+            hist[b] = 0.0
+            if b == best_b:
+                acc += wgt[e] * val[e]
+                ws += wgt[e]
+    if ws <= 0.0:
+        return np.nan, 0.0
+    return acc / ws, ws
+
+
+@njit(cache=True)
+def _plane_fit(val, wgt, ex, ey, rw, k, cx, cy, a0):
+    """Weighted least-squares plane ``z = a + b (x - cx) + c (y - cy)``, weights ``wgt * rw``.
+
+    A small ridge on the slopes keeps ill-conditioned supports (collinear samples) flat.
+    Returns (a, b, c, total weight); (a0, 0, 0, 0) without support.
+    """
+    s0 = 0.0
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for e in range(k):
+        if rw[e] > 0.0:
+            w = wgt[e] * rw[e]
+            s0 += w
+            sx += w * (ex[e] - cx)
+            sy += w * (ey[e] - cy)
+            sz += w * val[e]
+    if s0 <= 0.0:
+        return a0, 0.0, 0.0, 0.0
+    mx = sx / s0
+    my = sy / s0
+    mz = sz / s0
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
+    for e in range(k):
+        if rw[e] > 0.0:
+            w = wgt[e] * rw[e]
+            dx = ex[e] - cx - mx
+            dy = ey[e] - cy - my
+            dz = val[e] - mz
+            sxx += w * dx * dx
+            syy += w * dy * dy
+            sxy += w * dx * dy
+            sxz += w * dx * dz
+            syz += w * dy * dz
+    ridge = 1e-3 * s0  # in sample^2: only a regulariser of (near-)collinear supports
+    sxx += ridge
+    syy += ridge
+    det = sxx * syy - sxy * sxy
+    if det <= 0.0:
+        return mz, 0.0, 0.0, s0
+    b = (sxz * syy - syz * sxy) / det
+    c = (syz * sxx - sxz * sxy) / det
+    return mz - b * mx - c * my, b, c, s0
+
+
+@njit(cache=True, parallel=True)
+def _own_modes(e_start, e_val, e_wgt, w_vote, bins, lo, hi, n_chunks):  # pragma: no cover - numba
+    """The paper's estimate of every superpixel from its own votes (the modal bin's mean)."""
+    n = e_start.shape[0] - 1
+    out = np.full(n, np.nan, np.float64)
+    scale = bins / (hi - lo) if hi > lo else 0.0
+    per = (n + n_chunks - 1) // n_chunks
+    cap = 1
+    for lab in range(n):
+        cap = max(cap, e_start[lab + 1] - e_start[lab])
+    for ch in prange(n_chunks):
+        hist = np.zeros(bins, np.float64)
+        use = np.empty(cap, np.bool_)
+        for lab in range(ch * per, min(n, (ch + 1) * per)):
+            if w_vote[lab] <= 0.0:
+                continue
+            e0 = e_start[lab]
+            k = e_start[lab + 1] - e0
+            for e in range(k):
+                use[e] = e_val[e0 + e] == e_val[e0 + e] and e_wgt[e0 + e] > 0.0
+            out[lab], _ = _mode(e_val[e0:], e_wgt[e0:], use, k, lo, scale, bins, hist)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_mode, vote, fill,
+              ring_ok, nb, n_nb, mlab, nbr_weight, inv2sc2, plane, support, ring_w, bins, lo, hi,
+              k_sigma, refine, split, amb_share, fac_lab, fac_planes, use_fac, tukey,
+              max_entries, n_chunks):  # pragma: no cover - numba
+    """Per superpixel: the mode, its refinement, bimodality and the surface model.
+
+    Returns
+    -------
+    model : (n, 7) float64
+        ``a, b, c, cx, cy, zlo, zhi``: depth ``clip(a + b (sx - cx) + c (sy - cy), zlo, zhi)``
+        at sample coordinates ``(sx, sy)``.
+    status : (n,) int8
+        0 ok, 1 bimodal, 2 no valid vote.
+    share, share2 : (n,) float32
+        Vote share of the winning mode and of the second mode (own votes / all own entries).
+    m2 : (n,) float64
+        The second mode (bimodal superpixels).
+    """
+    n = e_start.shape[0] - 1
+    h, w = vote.shape
+    model = np.zeros((n, 7), np.float64)
+    status = np.zeros(n, np.int8)
+    share = np.zeros(n, np.float32)
+    share2 = np.zeros(n, np.float32)
+    m2 = np.full(n, np.nan, np.float64)
+    scale = bins / (hi - lo) if hi > lo else 0.0
+    half_bin = 0.5 * (hi - lo) / bins
+    per = (n + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        hist = np.zeros(bins, np.float64)
+        val = np.empty(max_entries, np.float64)
+        wgt = np.empty(max_entries, np.float64)
+        ex = np.empty(max_entries, np.float64)
+        ey = np.empty(max_entries, np.float64)
+        own = np.empty(max_entries, np.bool_)
+        use = np.empty(max_entries, np.bool_)
+        rw = np.empty(max_entries, np.float64)
+        smp = np.empty(max_entries, np.int64)
+        for lab in range(ch * per, min(n, (ch + 1) * per)):
+            sy0, sy1, sx0, sx1 = sbox[lab, 0], sbox[lab, 1], sbox[lab, 2], sbox[lab, 3]
+            if w_vote[lab] <= 0.0:
+                # no vote: the mode of the hole-filled samples around (derived from valid
+                # samples only); ambiguous="split" replaces it from the neighbours
+                status[lab] = _NOVOTE
+                k = 0
+                for e in range(e_start[lab], e_start[lab + 1]):
+                    if e_wgt[e] > 0.0 and e_smp[e] >= 0:
+                        i = e_smp[e] // w
+                        val[k] = fill[i, e_smp[e] - i * w]
+                        wgt[k] = e_wgt[e]
+                        use[k] = True
+                        k += 1
+                fb, _ = _mode(val, wgt, use, k, lo, scale, bins, hist)
+                if fb != fb and sy1 >= sy0:
+                    fb = fill[(sy0 + sy1) // 2, (sx0 + sx1) // 2]
+                model[lab, 0] = fb
+                model[lab, 5] = -np.inf
+                model[lab, 6] = np.inf
+                continue
+            # ---- own votes
+            k = 0
+            for e in range(e_start[lab], e_start[lab + 1]):
+                if e_val[e] == e_val[e] and e_wgt[e] > 0.0:
+                    val[k] = e_val[e]
+                    wgt[k] = e_wgt[e]
+                    ex[k] = e_x[e]
+                    ey[k] = e_y[e]
+                    smp[k] = e_smp[e]
+                    own[k] = True
+                    use[k] = True
+                    k += 1
+            k_own = k
+            # ---- the modes of the adjacent superpixels, weighted by colour similarity
+            if nbr_weight > 0.0:
+                for u in range(n_nb[lab]):
+                    o = nb[lab, u]
+                    if w_vote[o] <= 0.0 or own_mode[o] != own_mode[o]:
+                        continue
+                    d0 = mlab[lab, 0] - mlab[o, 0]
+                    d1 = mlab[lab, 1] - mlab[o, 1]
+                    d2 = mlab[lab, 2] - mlab[o, 2]
+                    wc = nbr_weight * math.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv2sc2)
+                    if wc < 1e-3 * nbr_weight:
+                        continue
+                    val[k] = own_mode[o]
+                    wgt[k] = wc
+                    ex[k] = 0.0
+                    ey[k] = 0.0
+                    smp[k] = -1
+                    own[k] = False
+                    use[k] = True
+                    k += 1
+            if not refine:
+                # the paper: the mean of the modal histogram bin of the own votes
+                m, wm = _mode(val, wgt, use, k_own, lo, scale, bins, hist)
+                t = max(_tol(m, k_sigma, _MIN_TOL), half_bin)
+            else:
+                # the own vote with the most support within the tolerance (a Parzen-window
+                # mode), the neighbours' modes adding support to the own votes they agree with
+                best_s = -1.0
+                m = val[0]
+                wm = 0.0
+                for e in range(k_own):
+                    te = max(_tol(val[e], k_sigma, _MIN_TOL), half_bin)
+                    so = 0.0
+                    sn = 0.0
+                    for e2 in range(k):
+                        if abs(val[e2] - val[e]) <= te:
+                            if e2 < k_own:
+                                so += wgt[e2]
+                            else:
+                                sn += wgt[e2]
+                    sc = so * (1.0 + sn)  # the neighbours multiply the own support
+                    if sc > best_s:
+                        best_s = sc
+                        m = val[e]
+                        wm = so
+                t = max(_tol(m, k_sigma, _MIN_TOL), half_bin)
+                # mean shift to the density peak (window: the tolerance) of the own votes and
+                # the neighbours' modes (weighted relative to the own vote)
+                for it in range(4):
+                    acc = 0.0
+                    ws = 0.0
+                    for e in range(k):
+                        if abs(val[e] - m) <= t:
+                            we = wgt[e] if e < k_own else wgt[e] * w_vote[lab]
+                            acc += we * val[e]
+                            ws += we
+                    if ws <= 0.0:
+                        break
+                    m_new = acc / ws
+                    t = max(_tol(m_new, k_sigma, _MIN_TOL), half_bin)
+                    done = abs(m_new - m) < 1e-5
+                    m = m_new
+                    if done:
+                        break
+            # ---- the surface: constant or robust plane on the own votes + the ring
+            cxx = 0.0
+            cyy = 0.0
+            ws = 0.0
+            best_e = -1
+            best_w = -1.0
+            for e in range(k_own):
+                if abs(val[e] - m) <= t:
+                    cxx += wgt[e] * ex[e]
+                    cyy += wgt[e] * ey[e]
+                    ws += wgt[e]
+                    if wgt[e] > best_w:
+                        best_w = wgt[e]
+                        best_e = e
+            if ws > 0.0:
+                cxx /= ws
+                cyy /= ws
+            else:
+                cxx = (sx0 + sx1) * 0.5
+                cyy = (sy0 + sy1) * 0.5
+            a = m
+            b = 0.0
+            c = 0.0
+            zlo = -np.inf
+            zhi = np.inf
+            if plane:
+                # the support: the own votes + smooth samples of the dilated bounding box
+                k = k_own
+                r = support
+                for i in range(max(0, sy0 - r), min(h - 1, sy1 + r) + 1):
+                    for j in range(max(0, sx0 - r), min(w - 1, sx1 + r) + 1):
+                        if sy0 <= i <= sy1 and sx0 <= j <= sx1:
+                            continue
+                        if ring_ok[i, j] and k < max_entries:
+                            val[k] = vote[i, j]
+                            wgt[k] = ring_w
+                            ex[k] = j
+                            ey[k] = i
+                            own[k] = False
+                            k += 1
+                init = False
+                init_fac = False
+                bf = 0.0
+                cf = 0.0
+                if use_fac and best_e >= 0 and smp[best_e] >= 0:
+                    f = fac_lab[smp[best_e] // w, smp[best_e] % w]
+                    if f >= 0:
+                        fa = fac_planes[f, 0] + fac_planes[f, 1] * cxx + fac_planes[f, 2] * cyy
+                        if abs(fa - m) <= t:
+                            bf = fac_planes[f, 1]
+                            cf = fac_planes[f, 2]
+                            b = bf
+                            c = cf
+                            init = True
+                            init_fac = True
+                if not init and k_own >= 3:
+                    # no facet: the least-squares plane of all own votes, if they lie on one
+                    for e in range(k):
+                        rw[e] = 1.0 if own[e] else 0.0
+                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, cxx, cyy, a)
+                    ok = s0 > 0.0 and abs(a2 - m) <= t
+                    for e in range(k_own):
+                        if abs(val[e] - (a2 + b2 * (ex[e] - cxx) + c2 * (ey[e] - cyy))) > t:
+                            ok = False
+                    if ok:
+                        b = b2
+                        c = c2
+                        bf = b2
+                        cf = c2
+                        init_fac = True  # the reference slopes of the check below
+                for it in range(3):
+                    # iteratively reweighted least squares, Tukey's biweight (cut-off: tukey
+                    # tolerances; hard inliers within one tolerance when tukey == 0)
+                    n_own = 0
+                    for e in range(k):
+                        pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                        te = _tol(pz, k_sigma, _MIN_TOL)
+                        res = abs(val[e] - pz)
+                        if tukey > 0.0:
+                            uu = res / (tukey * te)
+                            rw[e] = (1.0 - uu * uu) ** 2 if uu < 1.0 else 0.0
+                        else:
+                            rw[e] = 1.0 if res <= te else 0.0
+                        if rw[e] > 0.0 and own[e]:
+                            n_own += 1
+                    if n_own == 0:
+                        break
+                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, cxx, cyy, a)
+                    if s0 <= 0.0:
+                        break
+                    a, b, c = a2, b2, c2
+                # keep the plane only if it stays on the mode and explains at least as much of
+                # the own vote as the constant does (no plane that bridges a jump)
+                w_pl = 0.0
+                w_ct = 0.0
+                for e in range(k_own):
+                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    if abs(val[e] - pz) <= t:
+                        w_pl += wgt[e]
+                    if abs(val[e] - m) <= t:
+                        w_ct += wgt[e]
+                # ... and whose slopes stay near the local surface's: the depth facet's or the
+                # own votes' plane (a plane tilted across a jump does not), else at most
+                # 2 t per sample
+                if init_fac:
+                    steep = abs(b - bf) > t or abs(c - cf) > t
+                else:
+                    steep = abs(b) > 2.0 * t or abs(c) > 2.0 * t
+                if abs(a - m) > t or w_pl < w_ct or steep:
+                    a = m
+                    b = bf if init_fac else 0.0
+                    c = cf if init_fac else 0.0
+                # no extrapolation past the support
+                zlo = np.inf
+                zhi = -np.inf
+                for e in range(k):
+                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    if abs(val[e] - pz) <= _tol(pz, k_sigma, _MIN_TOL):
+                        zlo = min(zlo, pz)
+                        zhi = max(zhi, pz)
+                if zlo > zhi:
+                    zlo = m
+                    zhi = m
+                # ... and within one sample (+ a tolerance) of the own votes it explains
+                olo = np.inf
+                ohi = -np.inf
+                for e in range(k_own):
+                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    if abs(val[e] - pz) <= t:
+                        olo = min(olo, val[e])
+                        ohi = max(ohi, val[e])
+                if olo <= ohi:
+                    reach = t + abs(b) + abs(c)  # one sample's rise past the own votes
+                    zlo = max(zlo, olo - reach)
+                    zhi = min(zhi, ohi + reach)
+            # ---- own votes on the surface (the confidence) and bimodality: a second mode
+            # of the residuals beyond two tolerances
+            ws = 0.0
+            for e in range(k_own):
+                pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                res = val[e] - pz
+                use[e] = abs(res) > t
+                if not use[e]:
+                    ws += wgt[e]
+            if refine or nbr_weight > 0.0 or plane:
+                share[lab] = ws / w_all[lab]
+            else:
+                share[lab] = wm / w_all[lab]
+            if split:
+                mb, wb = _mode(val, wgt, use, k_own, lo, scale, bins, hist)
+                if wb > 0.0:
+                    tb = _tol(mb, k_sigma, _MIN_TOL)
+                    acc = 0.0
+                    ws2 = 0.0
+                    for e in range(k_own):
+                        if use[e] and abs(val[e] - mb) <= tb:
+                            pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                            if abs(val[e] - pz) > 2.0 * t:
+                                acc += wgt[e] * val[e]
+                                ws2 += wgt[e]
+                    if ws2 > 0.0 and ws2 >= amb_share * w_vote[lab]:
+                        status[lab] = _BIMODAL
+                        m2[lab] = acc / ws2
+                        share2[lab] = ws2 / w_all[lab]
+            model[lab, 0] = a
+            model[lab, 1] = b
+            model[lab, 2] = c
+            model[lab, 3] = cxx
+            model[lab, 4] = cyy
+            model[lab, 5] = zlo
+            model[lab, 6] = zhi
+    return model, status, share, share2, m2
+
+
+@njit(cache=True, inline="always")
+def _eval(model, lab, sx, sy):
+    z = model[lab, 0] + model[lab, 1] * (sx - model[lab, 3]) + model[lab, 2] * (sy - model[lab, 4])
+    if z < model[lab, 5]:
+        z = model[lab, 5]
+    elif z > model[lab, 6]:
+        z = model[lab, 6]
+    return z
+
+
+@njit(cache=True, parallel=True)
+def _paint(work, xw, yw, model, share, sxp, syp, out, conf):  # pragma: no cover - numba
+    """Every output pixel: its superpixel's surface (``work`` labels at 1/scale, ``xw``/``yw``
+    map output columns / rows to them)."""
+    H, W = out.shape
+    for y in prange(H):
+        sy = syp[y]
+        row = yw[y]
+        for x in range(W):
+            lab = work[row, xw[x]]
+            out[y, x] = _eval(model, lab, sxp[x], sy)
+            conf[y, x] = share[lab]
+
+
+# --------------------------------------------------------------------------------------
+# kernels: ambiguous superpixels
+
+
+@njit(cache=True)
+def _heap_push(key, a, b, n, kv, av, bv):
+    i = n
+    key[i] = kv
+    a[i] = av
+    b[i] = bv
+    while i > 0:
+        p = (i - 1) // 2
+        if key[p] <= key[i]:
+            break
+        key[p], key[i] = key[i], key[p]
+        a[p], a[i] = a[i], a[p]
+        b[p], b[i] = b[i], b[p]
+        i = p
+    return n + 1
+
+
+@njit(cache=True)
+def _heap_pop(key, a, b, n):
+    kv, av, bv = key[0], a[0], b[0]
+    n -= 1
+    key[0], a[0], b[0] = key[n], a[n], b[n]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        right = left + 1
+        m = i
+        if left < n and key[left] < key[m]:
+            m = left
+        if right < n and key[right] < key[m]:
+            m = right
+        if m == i:
+            break
+        key[m], key[i] = key[i], key[m]
+        a[m], a[i] = a[i], a[m]
+        b[m], b[i] = b[i], b[m]
+        i = m
+    return kv, av, bv, n
+
+
+@njit(cache=True)
+def _lab_dist(mlab, p, q):
+    d0 = mlab[p, 0] - mlab[q, 0]
+    d1 = mlab[p, 1] - mlab[q, 1]
+    d2 = mlab[p, 2] - mlab[q, 2]
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
+@njit(cache=True)
+def _grow_novote(status, nb, n_nb, mlab, model):  # pragma: no cover - numba
+    """Seeded region growing on the superpixel adjacency graph (Prim order by colour).
+
+    Superpixels without votes take the surface (a copy of the model) of the measured
+    superpixel reached through the chain of most similar mean colours; returns which were
+    reached.
+    """
+    n = status.shape[0]
+    cap = 1
+    for lab in range(n):
+        if status[lab] == _NOVOTE:
+            cap += 2 * n_nb[lab]
+    key = np.empty(cap, np.float64)
+    ha = np.empty(cap, np.int64)
+    hb = np.empty(cap, np.int64)
+    hn = 0
+    done = np.zeros(n, np.bool_)
+    for lab in range(n):
+        if status[lab] != _NOVOTE:
+            continue
+        for u in range(n_nb[lab]):
+            o = nb[lab, u]
+            if status[o] == _OK and hn < cap:
+                hn = _heap_push(key, ha, hb, hn, _lab_dist(mlab, lab, o), lab, o)
+    while hn > 0:
+        _, lab, src, hn = _heap_pop(key, ha, hb, hn)
+        if done[lab]:
+            continue
+        done[lab] = True
+        for c in range(7):
+            model[lab, c] = model[src, c]
+        for u in range(n_nb[lab]):
+            o = nb[lab, u]
+            if status[o] == _NOVOTE and not done[o] and hn < cap:
+                hn = _heap_push(key, ha, hb, hn, _lab_dist(mlab, o, lab), o, src)
+    return done
+
+
+@njit(cache=True, parallel=True)
+def _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
+                   xl, yl, spatial, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out,
+                   conf):  # pragma: no cover - numba
+    """Two-means split of bimodal superpixels (L*a*b* + position), seeded by the ToF modes.
+
+    ``labels`` and the geometry arrays are at the work resolution (1/``ws``); the output is
+    written for every full-resolution pixel of a work pixel (``sxf``/``syf``: full-res sample
+    coordinates)."""
+    H, W = out.shape
+    for f in prange(which.shape[0]):
+        lab = which[f]
+        npx = count[lab]
+        ma = model[lab, 0]
+        mb = m2[lab]
+        ta = _tol(ma, k_sigma, _MIN_TOL)
+        tb = _tol(mb, k_sigma, _MIN_TOL)
+        cls = np.empty(npx, np.int8)
+        feat = np.empty((npx, 5), np.float64)
+        pos = np.empty((npx, 2), np.int64)
+        q = 0
+        for y in range(pbox[lab, 0], pbox[lab, 1] + 1):
+            for x in range(pbox[lab, 2], pbox[lab, 3] + 1):
+                if labels[y, x] != lab:
+                    continue
+                feat[q, 0] = lab_img[yl[y], xl[x], 0]
+                feat[q, 1] = lab_img[yl[y], xl[x], 1]
+                feat[q, 2] = lab_img[yl[y], xl[x], 2]
+                feat[q, 3] = x + 0.5
+                feat[q, 4] = y + 0.5
+                pos[q, 0] = y
+                pos[q, 1] = x
+                v = vote[iy[y], ix[x]]
+                if v == v and abs(v - ma) <= ta:
+                    cls[q] = 0
+                elif v == v and abs(v - mb) <= tb:
+                    cls[q] = 1
+                else:
+                    cls[q] = -1
+                q += 1
+        mu = np.zeros((2, 5), np.float64)
+        for it in range(4):
+            cnt = np.zeros(2, np.float64)
+            mu[:, :] = 0.0
+            for q in range(npx):
+                c = cls[q]
+                if c >= 0:
+                    cnt[c] += 1.0
+                    for d in range(5):
+                        mu[c, d] += feat[q, d]
+            if cnt[0] == 0.0 or cnt[1] == 0.0:
+                break
+            for c in range(2):
+                for d in range(5):
+                    mu[c, d] /= cnt[c]
+            for q in range(npx):
+                best = 0
+                best_d = np.inf
+                for c in range(2):
+                    dc = 0.0
+                    for d in range(3):
+                        e = feat[q, d] - mu[c, d]
+                        dc += e * e
+                    for d in range(3, 5):
+                        e = feat[q, d] - mu[c, d]
+                        dc += spatial * e * e
+                    if dc < best_d:
+                        best_d = dc
+                        best = c
+                cls[q] = best
+        # the surface of mode B: the neighbour surface that matches it, nearest in colour
+        src_b = -1
+        best_d = np.inf
+        sx = sxp[min(int(mu[1, 3]), sxp.shape[0] - 1)]
+        sy = syp[min(int(mu[1, 4]), syp.shape[0] - 1)]
+        for u in range(n_nb[lab]):
+            o = nb[lab, u]
+            if status[o] != _OK:
+                continue
+            if abs(_eval(model, o, sx, sy) - mb) > tb:
+                continue
+            d = 0.0
+            for c in range(3):
+                e = mlab[o, c] - mu[1, c]
+                d += e * e
+            if d < best_d:
+                best_d = d
+                src_b = o
+        if src_b < 0:
+            continue  # no neighbour carries the second mode's surface: keep the main mode
+        for q in range(npx):
+            if cls[q] == 1:
+                for yy in range(pos[q, 0] * ws, min(H, pos[q, 0] * ws + ws)):
+                    for xx in range(pos[q, 1] * ws, min(W, pos[q, 1] * ws + ws)):
+                        out[yy, xx] = _eval(model, src_b, sxf[xx], syf[yy])
+                        conf[yy, xx] = share2[lab]
+
+
+@njit(cache=True, parallel=True)
+def _base_votes(valid_s, vote_s, i0, j0, h, w):  # pragma: no cover - numba
+    """Base pixels whose 2x2 bracketing samples are all valid (and all voting)."""
+    H = i0.shape[0]
+    W = j0.shape[0]
+    ok_all = np.empty((H, W), np.bool_)
+    ok_vote = np.empty((H, W), np.bool_)
+    for y in prange(H):
+        a = min(max(i0[y], 0), h - 1)
+        b = min(max(i0[y] + 1, 0), h - 1)
+        for x in range(W):
+            c = min(max(j0[x], 0), w - 1)
+            d = min(max(j0[x] + 1, 0), w - 1)
+            ok_all[y, x] = valid_s[a, c] and valid_s[a, d] and valid_s[b, c] and valid_s[b, d]
+            ok_vote[y, x] = vote_s[a, c] and vote_s[a, d] and vote_s[b, c] and vote_s[b, d]
+    return ok_all, ok_vote
+
+
+@njit(cache=True)
+def _interior(z, k_sigma, c):  # pragma: no cover - numba
+    """Valid samples whose second differences along all four axes stay within ``c`` tolerances.
+
+    Samples next to a depth jump (the jump shows in the second difference across it) do not
+    support a neighbour's plane; samples on slanted or gently curved surfaces do.
+    """
+    h, w = z.shape
+    out = np.zeros((h, w), np.bool_)
+    for i in range(h):
+        for j in range(w):
+            zc = z[i, j]
+            if zc != zc:
+                continue
+            t = c * _tol(zc, k_sigma, _MIN_TOL)
+            ok = True
+            for ax in range(4):
+                if ax == 0:
+                    di, dj = 0, 1
+                elif ax == 1:
+                    di, dj = 1, 0
+                elif ax == 2:
+                    di, dj = 1, 1
+                else:
+                    di, dj = 1, -1
+                a1, b1, a2, b2 = i - di, j - dj, i + di, j + dj
+                if a1 < 0 or a1 >= h or b1 < 0 or b1 >= w or a2 < 0 or a2 >= h or b2 < 0 or b2 >= w:
+                    continue
+                za = z[a1, b1]
+                zb = z[a2, b2]
+                if za != za or zb != zb:
+                    continue
+                if abs(za - 2.0 * zc + zb) > t:
+                    ok = False
+                    break
+            out[i, j] = ok
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# the public method
+
+
+def _choice(name, value, options):
+    if not isinstance(value, str) or value not in options:
+        raise ParameterError(f"{name}: expected one of {', '.join(map(repr, options))}, found {value!r}")
+    return value
+
+
+def _bool(name, value):
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterError(f"{name}: expected True or False, found {value!r}")
+    return bool(value)
+
+
+def _segment(rgb, segmentation, n, compactness, seed, scale, iterations):
+    """Segment ``rgb`` at 1/scale resolution; returns the labels and the L*a*b* at that resolution."""
+    from depthkey.superpixels import SUPERPIXEL_METHODS, segment
+
+    if not isinstance(segmentation, str) or segmentation.lower() not in SUPERPIXEL_METHODS:
+        raise ParameterError(
+            f"segmentation: expected one of {', '.join(map(repr, SUPERPIXEL_METHODS))}, found {segmentation!r}"
+        )
+    name = segmentation.lower()
+    H, W = rgb.shape[:2]
+    small, lab = fast_lab(rgb, scale=scale)
+    extra = {}
+    if iterations is not None:
+        if name == "slic":
+            extra["max_num_iter"] = iterations
+        elif name in ("crs", "seeds"):
+            extra["iterations"] = iterations
+    n = max(1, min(int(n), small.shape[0] * small.shape[1]))
+    lab_small = segment(small, method=name, n_segments=n, compactness=compactness, seed=seed, lab=lab, **extra)
+    return np.ascontiguousarray(lab_small, dtype=np.int32), lab
 
 
 def superpixel(
@@ -121,14 +1343,36 @@ def superpixel(
     labels: np.ndarray | None = None,
     seed: int = 0,
     hole_radius: int = HOLE_RADIUS,
+    surface: str = "plane",
+    votes: str = "native",
+    reject_flying: bool = True,
+    ambiguous: str = "split",
+    neighbours: float = 0.5,
+    confidence: np.ndarray | None = None,
+    min_confidence: float = 0.5,
+    tolerance: float = 2.5,
+    support: int = 2,
+    ring_weight: float = 0.5,
+    tukey: float = 1.0,
+    ambiguous_share: float = 0.3,
+    colour_sigma: float = 8.0,
+    spatial: float = 5.0,
+    preview: bool = False,
+    scale: int | None = None,
+    iterations: int | None = None,
     return_labels: bool = False,
+    return_confidence: bool = False,
 ):
     """Upscale registered ToF depth with the superpixel ML estimate of Hach et al. (2016).
+
+    The defaults are the extended method (module notes); ``**PAPER`` (``surface="constant",
+    votes="base", reject_flying=False, ambiguous="off", neighbours=0``) is the plain method of
+    the paper.
 
     Parameters
     ----------
     rgb : (H, W, 3) float32
-        Scene-linear Rec.709 RGB, segmented into superpixels.
+        Scene-linear Rec.709 RGB, segmented into superpixels (in CIE L*a*b*).
     depth : (h, w) float32
         Registered ToF depth in metres on the aligned grid, NaN = invalid.
     segmentation : str
@@ -138,39 +1382,244 @@ def superpixel(
     compactness : float, optional
         Passed to the segmentation (method default when None).
     bins : int
-        Histogram bins over the valid depth range (Hach et al.: 64-1024). Default 256.
+        Histogram bins over the valid depth range, 2..65536 (Hach et al.: 64-1024). Default 256.
     labels : (H, W) int, optional
-        A ready segmentation (skips ``segmentation``).
+        A ready segmentation, labels 0..n-1 (skips ``segmentation``).
     seed : int
-        Seed of the segmentation.
+        Seed of the segmentation and of the depth facets.
     hole_radius : int
-        See :func:`depthkey.upscale.interp.nearest`.
+        See :func:`depthkey.upscale.interp.nearest`: the output is NaN over samples farther
+        than this from every valid sample.
+    surface : {"plane", "constant"}
+        Surface model per superpixel (module notes). Default ``plane``.
+    votes : {"native", "nearest", "base"}
+        Vote with the native ToF samples (tent or nearest-neighbour footprint weights) or the
+        bicubic base (the paper). Default ``native``.
+    reject_flying : bool
+        Keep flying ToF samples out of the vote (:func:`depthkey.facets.flying_pixels`).
+        Default True.
+    ambiguous : {"split", "off"}
+        Give superpixels without votes their most similar neighbour's surface and split
+        bimodal ones (module notes). Default ``split``.
+    neighbours : float
+        Weight of the adjacent superpixels' modes in the vote (times the colour similarity);
+        0 = own votes only (the paper). Default 0.5.
+    confidence : (h, w) float array, optional
+        ToF confidence in [0, 1] on the depth grid (the plate's ``confidence``): with
+        ``reject_flying``, samples below ``min_confidence`` between two surfaces are flying.
+    min_confidence : float
+        See ``confidence``. Default 0.5.
+    tolerance : float
+        Noise tolerance of a mode, in noise stds (``sigma_rel * z``, estimated from the
+        frame), at least 2 mm. Default 2.5.
+    support : int
+        Dilation in samples of a superpixel's sample bounding box whose smooth samples
+        support its plane (native votes, ``surface="plane"``). Default 2.
+    ring_weight : float
+        Weight of a support sample outside the superpixel, in footprints (an own sample
+        weighs its overlap in pixels). Default 0.5.
+    tukey : float
+        Cut-off of the plane fit's biweight in tolerances (0 = hard inliers). Default 1.
+    ambiguous_share : float
+        A second mode holding at least this share of the votes makes a superpixel bimodal.
+        Default 0.3.
+    colour_sigma : float
+        Width of the colour similarity of ``neighbours``, L*a*b* units. Default 8.
+    spatial : float
+        Weight of position against colour in the split of bimodal superpixels, L*a*b* units
+        per grid interval ``S = sqrt(H W / n)``. Default 5.
+    preview : bool
+        Fast setting: :data:`PREVIEW` (segmentation at half resolution, three SLIC iterations),
+        unless ``scale`` / ``iterations`` are given.
+    scale : int, optional
+        Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
+    iterations : int, optional
+        Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
+        default the engine's (3 with ``preview``).
     return_labels : bool
-        Also return the labels.
+        Also return the superpixel labels.
+    return_confidence : bool
+        Also return the per-pixel confidence (module notes).
 
     Returns
     -------
-    (H, W) float32 depth in metres (and the labels when ``return_labels``).
+    depth : (H, W) float32
+        Depth in metres; NaN only over regions without data (``hole_radius``).
+    labels : (H, W) int32
+        Only with ``return_labels``.
+    confidence : (H, W) float32 in [0, 1]
+        Only with ``return_confidence`` (after ``labels`` when both are requested).
+
+    Raises
+    ------
+    ParameterError
+        Bad input or a parameter out of range.
 
     References
     ----------
     T. Hach, J. Steurer, S. Knob, "High-Fidelity Time-of-Flight Edge Sampling Using
-    Superpixels", IS&T Electronic Imaging 2016, section "Approach".
+    Superpixels", IS&T Electronic Imaging 2016, section "Approach", Fig. 4 (histogram mode per
+    superpixel). D. Morris, S. Imran, J. Chen, D. M. Kramer, "Growing Depth Image Superpixels
+    for Foliage Modeling", CRV 2016, section IV (depth facets: flying-sample detection, plane
+    seeds). R. Achanta et al., "SLIC Superpixels", TPAMI 34(11), 2012, Eq. 3 (the colour +
+    position distance of the split).
     """
-    rgb, depth = check_inputs(rgb, depth)
-    bins = int(check_number("bins", bins, low=2, integer=True))
-    H, W = rgb.shape[:2]
-    base, _, _, far = base_depth(depth, (H, W), int(hole_radius))
-    base = finish(base, far)
-    if labels is None:
-        from depthkey.superpixels import segment
+    from depthkey.facets import estimate_noise, facet_superpixels, flying_pixels
 
-        n = int(n_segments) if n_segments is not None else depth.shape[0] * depth.shape[1]
-        labels = segment(rgb, method=segmentation, n_segments=n, compactness=compactness, seed=seed)
+    rgb, depth = check_inputs(rgb, depth)
+    bins = int(check_number("bins", bins, low=2, high=65536, integer=True))
+    hole_radius = int(check_number("hole_radius", hole_radius, low=0, integer=True))
+    surface = _choice("surface", surface, SURFACES)
+    votes = _choice("votes", votes, VOTES)
+    ambiguous = _choice("ambiguous", ambiguous, AMBIGUOUS)
+    reject_flying = _bool("reject_flying", reject_flying)
+    preview = _bool("preview", preview)
+    return_labels = _bool("return_labels", return_labels)
+    return_confidence = _bool("return_confidence", return_confidence)
+    neighbours = check_number("neighbours", neighbours, low=0)
+    tolerance = check_number("tolerance", tolerance, low=0, low_open=True)
+    support = int(check_number("support", support, low=0, high=16, integer=True))
+    ring_weight = check_number("ring_weight", ring_weight, low=0)
+    tukey = check_number("tukey", tukey, low=0)
+    ambiguous_share = check_number("ambiguous_share", ambiguous_share, low=0, high=1, low_open=True)
+    colour_sigma = check_number("colour_sigma", colour_sigma, low=0, low_open=True)
+    spatial = check_number("spatial", spatial, low=0)
+    min_confidence = check_number("min_confidence", min_confidence, low=0, high=1)
+    if scale is None:
+        scale = PREVIEW["scale"] if preview else 1
+    scale = int(check_number("scale", scale, low=1, high=8, integer=True))
+    if iterations is None and preview:
+        iterations = PREVIEW["iterations"]
+    if iterations is not None:
+        iterations = int(check_number("iterations", iterations, low=1, integer=True))
+    H, W = rgb.shape[:2]
+    h, w = depth.shape
+    if confidence is not None and reject_flying:
+        confidence = np.asarray(confidence)
+        if confidence.shape != (h, w):
+            raise ParameterError(f"confidence: expected shape {(h, w)} (same as depth), found {confidence.shape}")
+
+    # ---- segmentation (or the caller's labels); the superpixel statistics are computed at
+    # the segmentation's resolution (1/ws: every work pixel stands for ws x ws pixels)
+    lab_img, ws = None, 1
+    if labels is None:
+        n = int(check_number("n_segments", n_segments, low=1, integer=True)) if n_segments is not None else h * w
+        labels, lab_img = _segment(rgb, segmentation, n, compactness, seed, scale, iterations)
+        ws = scale
+        if votes == "base" and ws > 1:  # base votes are per output pixel
+            labels, ws = _upsample_labels(labels, ws, H, W), 1
+            lab_img = np.ascontiguousarray(np.repeat(np.repeat(lab_img, scale, 0), scale, 1)[:H, :W])
     else:
         labels = np.asarray(labels)
         if labels.shape != (H, W):
             raise ParameterError(f"labels must have shape {(H, W)}, found {labels.shape}")
-    est, _share = superpixel_modes(labels, base, bins=bins)
-    out = est[labels]
-    return (out, labels) if return_labels else out
+        if not np.issubdtype(labels.dtype, np.integer):
+            raise ParameterError(f"labels: expected an integer array, found dtype {labels.dtype}")
+        if labels.min() < 0:
+            raise ParameterError("labels must be 0..n-1, found negative labels")
+        if int(labels.max()) >= 4 * labels.size:
+            labels = np.unique(labels, return_inverse=True)[1].reshape(H, W)
+        labels = np.ascontiguousarray(labels, dtype=np.int32)
+    n = int(labels.max()) + 1
+    need_colour = neighbours > 0 or ambiguous == "split"
+    if need_colour and lab_img is None:
+        _, lab_img = fast_lab(rgb)
+    if lab_img is None:
+        lab_img = np.zeros(labels.shape + (3,), np.float32)
+    Hw, Ww = labels.shape
+    xl = np.arange(Ww)
+    yl = np.arange(Hw)
+
+    # ---- the low-resolution domain: validity, noise, facets, flying samples
+    filled, valid, far = fill_invalid(depth, hole_radius)
+    sigma_rel = estimate_noise(depth)
+    k_sigma = tolerance * sigma_rel
+    native = votes != "base"
+    facets = None
+    flying = np.zeros((h, w), bool)
+    fparams = dict(sigma_rel=sigma_rel, threshold_sigmas=tolerance, n_seeds=2, seed=seed)
+    if reject_flying:
+        flying, facets = flying_pixels(depth, confidence=confidence, min_confidence=min_confidence,
+                                       return_facets=True, **fparams)
+    elif surface == "plane" and native:
+        facets = facet_superpixels(depth, **fparams)
+    allv = np.where(valid, depth, np.nan).astype(np.float32)
+    vote = np.where(valid & ~flying, depth, np.nan).astype(np.float32)
+    lo, hi = float(np.nanmin(allv)), float(np.nanmax(allv))
+    ring_ok = _interior(vote, k_sigma, _RING_SMOOTH)
+
+    # ---- geometry: sample coordinates of every output pixel (centres at +0.5) and of every
+    # work pixel (the centre of its ws x ws block)
+    sxf = (np.arange(W, dtype=np.float64) + 0.5) * (w / W) - 0.5
+    syf = (np.arange(H, dtype=np.float64) + 0.5) * (h / H) - 0.5
+    cxw = np.minimum(np.arange(Ww) * ws + 0.5 * ws, W - 0.5)  # continuous centre, pixels
+    cyw = np.minimum(np.arange(Hw) * ws + 0.5 * ws, H - 0.5)
+    sxp = cxw * (w / W) - 0.5
+    syp = cyw * (h / H) - 0.5
+    j0 = np.floor(sxp).astype(np.int64)
+    i0 = np.floor(syp).astype(np.int64)
+    tx, ty = sxp - j0, syp - i0
+    ix = np.clip(np.floor(cxw * (w / W)), 0, w - 1).astype(np.int64)
+    iy = np.clip(np.floor(cyw * (h / H)), 0, h - 1).astype(np.int64)
+    xw = np.minimum(np.arange(W) // ws, Ww - 1)
+    yw = np.minimum(np.arange(H) // ws, Hw - 1)
+
+    if votes == "base":
+        base = resample(filled, (H, W), "cubic")
+        base_all, base_vote = _base_votes(valid, valid & ~flying, i0, j0, h, w)
+        # the cubic kernel overshoots at edges: values beyond the measured range are no data
+        base_all &= (base >= lo) & (base <= hi)
+        base_vote &= base_all
+    else:
+        base = np.zeros((1, 1), np.float32)
+        base_all = base_vote = np.zeros((1, 1), bool)
+
+    # ---- the ensembles and the estimate per superpixel
+    count, cen, pbox, mlab = _label_stats(labels, n, lab_img, xl, yl, need_colour, 2)
+    mode = {"base": 0, "nearest": 1, "native": 2}[votes]
+    e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox = _ensembles(
+        labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote, base_all, mode)
+    if need_colour:
+        nb, n_nb = _adjacency(labels, n, _NB_CAP, 2)
+    else:
+        nb, n_nb = np.full((n, 1), -1, np.int32), np.zeros(n, np.int32)
+    own_mode = _own_modes(e_start, e_val, e_wgt, w_vote, bins, lo, hi, 64) if neighbours > 0 else np.zeros(1)
+    n_own = np.diff(e_start)
+    max_entries = int(n_own.max()) + _NB_CAP + 1
+    if surface == "plane":
+        box = (sbox[:, 1] - sbox[:, 0] + 1 + 2 * support) * (sbox[:, 3] - sbox[:, 2] + 1 + 2 * support)
+        max_entries += int(box.max())
+    fac_lab = facets.labels if facets is not None else np.full((1, 1), -1, np.int32)
+    fac_planes = facets.planes if facets is not None and len(facets.planes) else np.zeros((1, 3))
+    ring_w = ring_weight * (Hw / h) * (Ww / w)  # a footprint, in work pixels
+    refine = surface == "plane" or ambiguous == "split" or neighbours > 0
+    model, status, share, share2, m2 = _estimate(
+        e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_mode, vote, filled,
+        ring_ok, nb, n_nb, mlab, float(neighbours), 1.0 / (2.0 * colour_sigma**2), surface == "plane",
+        support, ring_w, bins, lo, hi, k_sigma, refine, ambiguous == "split", ambiguous_share,
+        fac_lab, fac_planes, facets is not None, tukey, max_entries, 64,
+    )
+    out = np.empty((H, W), np.float32)
+    conf = np.empty((H, W), np.float32)
+
+    # ---- ambiguous superpixels
+    if ambiguous == "split" and (status == _NOVOTE).any():
+        reached = _grow_novote(status, nb, n_nb, mlab, model)
+        share[reached] = 0.0
+    _paint(labels, xw, yw, model, share, sxf, syf, out, conf)
+    if ambiguous == "split" and (status == _BIMODAL).any():
+        which = np.flatnonzero((status == _BIMODAL) & (count > 0)).astype(np.int64)
+        spatial_w = spatial * spatial * n / (Hw * Ww)  # (spatial / S)^2, S = sqrt(H W / n)
+        _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
+                       xl, yl, spatial_w, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out, conf)
+
+    mask = far_mask_hr(far, (H, W))
+    if mask is not None:
+        out[mask] = np.nan
+        conf[mask] = 0.0
+    res = [out]
+    if return_labels:
+        res.append(labels if ws == 1 else _upsample_labels(labels, ws, H, W))
+    if return_confidence:
+        res.append(conf)
+    return res[0] if len(res) == 1 else tuple(res)

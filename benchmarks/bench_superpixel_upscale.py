@@ -1,0 +1,450 @@
+"""Quality and speed of the superpixel ML upscaler (issue 5) against the plain paper method.
+
+Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.load_scenes`,
+:func:`depthkey.bench.scene_nadec`, the same RMSE-smooth and flying-pixel measures)
+    * every comparison upscaler of :data:`depthkey.upscale.UPSCALE_METHODS`;
+    * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
+    * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
+      ``+reject``, ``+neighbours``, ``+plane``, ``+split``);
+    * ``default`` (all on: the recommended setting) and ``preview`` (``preview=True``);
+    * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
+      3-sigma intervals come from the bicubic base, not from the truth), and the flying-pixel
+      rate of the ground truth plus Gaussian noise of the method's own smooth-surface RMSE
+      (what "no flying pixels beyond the noise" can mean).
+    Primary scenes: the sample plate and Middlebury with simulated ToF (x8, x16); the
+    provided noisy inputs (no flying pixels) are reported separately. ``--seeds`` adds the
+    simulated scenes re-captured with other noise seeds (a check that the settings were not
+    tuned to one noise realisation).
+
+Speed (1920x1080 RGB + 160x90 ToF of the sample plate, in memory, this machine)
+    * reference: a plain implementation of the paper -- scikit-image SLIC
+      (``skimage.segmentation.slic``, same ``n_segments``, default iterations), the bicubic
+      base, and the numpy histogram mode per superpixel (``np.bincount`` of label x bin);
+    * ours: ``upscale(..., method="superpixel")`` full (default) and ``preview=True``, and the
+      paper's estimator on our SLIC; a per-stage breakdown (L*a*b*, SLIC, the rest);
+    * timed interleaved (round robin, best and median of ``--repeat`` rounds after a warm-up),
+      so that the load of the shared machine hits all alike;
+    * peak memory of one frame: ``resource.getrusage`` (max RSS) in a fresh subprocess,
+      before and after the upscale.
+
+Writes ``benchmarks/results/superpixel_upscale.md`` and ``superpixel_upscale.png``.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 5] [--seeds 11 12] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from depthkey import bench  # noqa: E402
+from depthkey.metrics import flying_pixel_rate  # noqa: E402
+from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
+from depthkey.upscale.superpixel import PAPER  # noqa: E402
+
+VARIANTS = {
+    "paper": dict(PAPER),
+    "+native": dict(PAPER, votes="native"),
+    "+nearest": dict(PAPER, votes="nearest"),
+    "+reject": dict(PAPER, reject_flying=True),
+    "+neighbours": dict(PAPER, neighbours=0.5),
+    "+plane": dict(PAPER, surface="plane"),
+    "+split": dict(PAPER, ambiguous="split"),
+    "default": {},
+    "preview": dict(preview=True),
+}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------------------- quality
+
+
+def resimulate(scenes, seeds):
+    """The simulated scenes re-captured with other noise seeds (same geometry, new noise)."""
+    from depthkey.sim import simulate_tof
+
+    cam = json.loads((REPO / "samples" / "studio.1001.camera.json").read_text())
+    out = []
+    for s in scenes:
+        if "-noisy-" in s.name:
+            continue
+        for seed in seeds:
+            if s.name.startswith("sample"):
+                cap = simulate_tof(np.nan_to_num(s.gt), s.rgb, tof_size=(160, 90),
+                                   rgb_intrinsics=np.array(cam["rgbIntrinsics"]), seed=seed)
+            else:
+                f = s.rgb.shape[1] // s.grid.shape[1]
+                H, W = s.gt.shape
+                cap = simulate_tof(s.gt, s.rgb, tof_size=(W // f, H // f), seed=seed)
+            out.append(bench.Scene(f"{s.name}-s{seed}", s.rgb, cap.depth, s.gt, s.mask).finish())
+    return out
+
+
+def evaluate(scenes, methods, variants):
+    """rows[name][scene] = (nadec, rmse, rmse_smooth, flying, seconds)."""
+    rows = {}
+    jobs = [(m, m, {}) for m in methods] + [(v, "superpixel", kw) for v, kw in variants.items()]
+    for name, method, kw in jobs:
+        rows[name] = {}
+        for s in scenes:
+            t0 = time.perf_counter()
+            d = upscale(s.rgb, s.grid, method=method, **kw)
+            dt = time.perf_counter() - t0
+            r = bench._evaluate(s, d, name, dt)
+            rows[name][s.name] = (r.nadec, r.rmse, r.rmse_smooth, r.flying, dt)
+        m = np.mean([v[0] for v in rows[name].values()])
+        log(f"  {name:12s} mean NADEC {100 * m:6.3f} %")
+    return rows
+
+
+def floors(scenes, rmse_smooth_by_scene):
+    """GT NADEC and the flying rate of GT + noise of the given smooth RMSE, per scene."""
+    out = {}
+    for s in scenes:
+        f = int(round(s.rgb.shape[1] / s.grid.shape[1]))
+        gt = np.nan_to_num(s.gt)
+        rng = np.random.default_rng(0)
+        noisy = s.gt + rng.normal(0, rmse_smooth_by_scene[s.name], s.gt.shape).astype(np.float32)
+        fly = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
+        fly_gt = flying_pixel_rate(s.gt, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
+        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly)
+    return out
+
+
+def mean_of(rows, name, names, k):
+    return float(np.nanmean([rows[name][n][k] for n in names]))
+
+
+def quality_table(rows, names, comparisons, variants):
+    head = "| method | " + " | ".join(names) + " | mean NADEC % | RMSE cm | RMSE smooth cm | flying % |"
+    lines = [head, "|" + "---|" * (len(names) + 5)]
+    best = {n: min(rows[m][n][0] for m in list(comparisons) + list(variants)) for n in names}
+    for m in list(comparisons) + list(variants):
+        cells = []
+        for n in names:
+            v = 100 * rows[m][n][0]
+            cells.append(f"**{v:.2f}**" if rows[m][n][0] == best[n] else f"{v:.2f}")
+        lines.append(
+            f"| {m} | " + " | ".join(cells)
+            + f" | {100 * mean_of(rows, m, names, 0):.3f} | {100 * mean_of(rows, m, names, 1):.2f}"
+            + f" | {100 * mean_of(rows, m, names, 2):.2f} | {100 * mean_of(rows, m, names, 3):.1f} |"
+        )
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- speed
+
+
+def paper_reference(rgb, grid, n_segments):
+    """The paper, plainly: scikit-image SLIC + bicubic base + numpy histogram mode per superpixel."""
+    from skimage.segmentation import slic
+
+    labels = slic(rgb, n_segments=n_segments, start_label=0)
+    base = upscale(rgb, grid, method="bicubic")
+    n = int(labels.max()) + 1
+    bins = 256
+    ok = np.isfinite(base)
+    lo, hi = float(base[ok].min()), float(base[ok].max())
+    b = np.clip(((base - lo) * (bins / (hi - lo))).astype(np.int64), 0, bins - 1)
+    lab = labels.ravel()[ok.ravel()]
+    bb = b.ravel()[ok.ravel()]
+    vv = base.ravel()[ok.ravel()]
+    hist = np.bincount(lab * bins + bb, minlength=n * bins).reshape(n, bins)
+    mode = hist.argmax(axis=1)
+    sel = bb == mode[lab]
+    est = np.bincount(lab[sel], vv[sel], minlength=n) / np.maximum(np.bincount(lab[sel], minlength=n), 1)
+    return est.astype(np.float32)[labels]
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def speed(rgb, grid, repeat):
+    from depthkey.superpixels import segment
+    from depthkey.upscale.superpixel import fast_lab
+
+    n = grid.size
+    cases = {
+        "reference (skimage SLIC + numpy mode)": lambda: paper_reference(rgb, grid, n),
+        "ours, full (default)": lambda: upscale(rgb, grid, method="superpixel"),
+        "ours, preview (preview=True)": lambda: upscale(rgb, grid, method="superpixel", preview=True),
+        "ours, paper estimator (**PAPER, our SLIC)": lambda: upscale(rgb, grid, method="superpixel", **PAPER),
+    }
+    _, lab = fast_lab(rgb)
+    labels = segment(rgb, n_segments=n, lab=lab)
+    stages = {
+        "L*a*b* (fast_lab, full res)": lambda: fast_lab(rgb),
+        "SLIC full res, 10 iterations (lab given)": lambda: segment(rgb, n_segments=n, lab=lab),
+        "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels),
+        "L*a*b* half res (preview)": lambda: fast_lab(rgb, scale=2),
+        "SLIC half res, 3 iterations (preview)": lambda: _slic_half(rgb, n),
+    }
+    for fn in list(cases.values()) + list(stages.values()):
+        fn()  # warm-up: numba compilation, caches
+    times = {k: [] for k in list(cases) + list(stages)}
+    for r in range(repeat):
+        for k, fn in list(cases.items()) + list(stages.items()):
+            times[k].append(timed(fn))
+        log(f"  speed round {r + 1}/{repeat}: " + ", ".join(f"{v[-1]:.3f}" for v in times.values()))
+    return times
+
+
+def _slic_half(rgb, n):
+    from depthkey.superpixels import segment
+    from depthkey.upscale.superpixel import fast_lab
+
+    small, lab = fast_lab(rgb, scale=2)
+    return segment(small, n_segments=n, lab=lab, max_num_iter=3)
+
+
+MEMORY_CHILD = r"""
+import sys, threading, time, numpy as np
+sys.path.insert(0, {repo!r})
+from depthkey.upscale import upscale
+
+def rss():
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+
+rgb = np.load({rgb!r})
+grid = np.load({grid!r})
+upscale(rgb, grid, method="superpixel", **{kw})  # compile / load kernels, first-touch pools
+before = rss()
+peak = [before]
+done = []
+def poll():
+    while not done:
+        peak[0] = max(peak[0], rss())
+        time.sleep(0.0005)
+t = threading.Thread(target=poll)
+t.start()
+d = upscale(rgb, grid, method="superpixel", **{kw})
+done.append(1)
+t.join()
+peak[0] = max(peak[0], rss())
+print(before, peak[0])
+"""
+
+
+def memory(rgb, grid, kw):
+    """Resident memory (MB) of a fresh process holding the frame: before an upscale, and the peak
+    during it (``/proc/self/status`` polled every 0.5 ms by a thread)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fr, fg = os.path.join(tmp, "rgb.npy"), os.path.join(tmp, "grid.npy")
+        np.save(fr, rgb)
+        np.save(fg, grid)
+        code = MEMORY_CHILD.format(repo=str(REPO), rgb=fr, grid=fg, kw=repr(kw))
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    before, after = (float(v) for v in out.stdout.split())
+    return before, after
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def plot(path, rows, names, comparisons, variants, times, ref_key):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(17, 5))
+    keys = list(comparisons) + list(variants)
+    vals = [100 * mean_of(rows, k, names, 0) for k in keys]
+    colours = ["0.6"] * len(comparisons) + ["tab:orange"] + ["tab:blue"] * (len(variants) - 3) + ["tab:green", "tab:olive"]
+    ax[0].barh(keys, vals, color=colours)
+    ax[0].invert_yaxis()
+    ax[0].set_xlabel("NADEC %, mean over the primary scenes (lower is better)")
+    ax[0].set_title("NADEC")
+    sm = [100 * mean_of(rows, k, names, 2) for k in keys]
+    fl = [100 * mean_of(rows, k, names, 3) for k in keys]
+    ax[1].scatter(sm, fl, c=colours)
+    for k, x, y in zip(keys, sm, fl):
+        ax[1].annotate(k, (x, y), fontsize=7)
+    ax[1].set_xlabel("RMSE on smooth surfaces (cm)")
+    ax[1].set_ylabel("flying pixels at GT edges (%)")
+    ax[1].set_title("smoothness vs flying pixels")
+    tk = [k for k in times if not k.startswith(("L*a*b*", "SLIC", "per-"))]
+    best = [1000 * min(times[k]) for k in tk]
+    ax[2].barh(tk, best, color=["0.6"] + ["tab:green", "tab:olive", "tab:orange"][: len(tk) - 1])
+    ax[2].invert_yaxis()
+    ax[2].set_xscale("log")
+    ax[2].set_xlabel("ms per 1920x1080 frame (best of the rounds, log)")
+    ref = min(times[ref_key])
+    for i, (k, b) in enumerate(zip(tk, best)):
+        ax[2].text(b, i, f" {b:.0f} ms ({ref * 1000 / b:.1f}x)", va="center", fontsize=8)
+    ax[2].set_title("speed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
+    p.add_argument("--samples", default=str(REPO / "samples"))
+    p.add_argument("--out", default=str(REPO / "benchmarks" / "results"))
+    p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--seeds", type=int, nargs="*", default=[])
+    p.add_argument("--quick", action="store_true", help="one Middlebury scene, no comparison methods but bicubic/gf2/fbs")
+    args = p.parse_args(argv)
+    t_start = time.time()
+
+    scenes = bench.load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
+    primary = [s for s in scenes if "-noisy-" not in s.name]
+    noisy = [s for s in scenes if "-noisy-" in s.name]
+    comparisons = [m for m in UPSCALE_METHODS if m != "superpixel"]
+    if args.quick:
+        comparisons = ["bicubic", "gf2", "fbs"]
+    log("quality: primary scenes")
+    rows = evaluate(primary, comparisons, VARIANTS)
+    names = [s.name for s in primary]
+    fl = floors(primary, {n: rows["default"][n][2] for n in names})
+    rows_noisy = evaluate(noisy, comparisons, {"paper": VARIANTS["paper"], "default": {}}) if noisy else {}
+    rows_seeds, seed_names = {}, []
+    if args.seeds:
+        log(f"quality: re-simulated with seeds {args.seeds}")
+        extra = resimulate(primary, args.seeds)
+        seed_names = [s.name for s in extra]
+        rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
+                              {k: VARIANTS[k] for k in ("paper", "default", "preview")})
+
+    log("speed")
+    from depthkey.bench import load_sample
+
+    sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
+    times = speed(sample.rgb, sample.grid, args.repeat)
+    ref_key = "reference (skimage SLIC + numpy mode)"
+    log("memory")
+    mem_full = memory(sample.rgb, sample.grid, {})
+    mem_prev = memory(sample.rgb, sample.grid, {"preview": True})
+
+    # ---- bars
+    bic = mean_of(rows, "bicubic", names, 0)
+    ours = mean_of(rows, "default", names, 0)
+    prev = mean_of(rows, "preview", names, 0)
+    best_cmp = min(comparisons, key=lambda m: mean_of(rows, m, names, 0))
+    best_cmp_nadec = mean_of(rows, best_cmp, names, 0)
+    best_sm = min(comparisons, key=lambda m: mean_of(rows, m, names, 2))
+    ref_t = min(times[ref_key])
+    full_t = min(times["ours, full (default)"])
+    prev_t = min(times["ours, preview (preview=True)"])
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    gt_nadec = float(np.mean([fl[n][0] for n in names]))
+    fly_floor = float(np.mean([fl[n][2] for n in names]))
+    fly_gt = float(np.mean([fl[n][1] for n in names]))
+
+    def ok(cond):
+        return "**met**" if cond else "**not met**"
+
+    md = [
+        "# Superpixel ML upscaler (issue 5): quality and speed",
+        "",
+        f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()}, {os.cpu_count()} cores (shared), "
+        f"{time.time() - t_start:.0f} s in all, by `benchmarks/bench_superpixel_upscale.py`"
+        + (f" (--seeds {' '.join(map(str, args.seeds))})" if args.seeds else "") + ".",
+        "",
+        "## The bars",
+        "",
+        "| bar | measured | |",
+        "|---|---|---|",
+        f"| NADEC >= 60 % below bicubic (mean, primary scenes) | {100 * ours:.3f} % vs bicubic {100 * bic:.3f} %: "
+        f"{100 * (1 - ours / bic):.0f} % below | {ok(ours <= 0.4 * bic)} |",
+        f"| NADEC below every comparison method | best comparison `{best_cmp}` {100 * best_cmp_nadec:.3f} % | {ok(ours < best_cmp_nadec)} |",
+        f"| RMSE smooth <= best comparison | {100 * mean_of(rows, 'default', names, 2):.2f} cm vs `{best_sm}` "
+        f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm | {ok(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
+        f"| no flying pixels beyond the noise | {100 * mean_of(rows, 'default', names, 3):.1f} % vs noise floor "
+        f"{100 * fly_floor:.1f} % (GT itself {100 * fly_gt:.1f} %) | {ok(mean_of(rows, 'default', names, 3) <= 1.2 * fly_floor)} |",
+        f"| full upscale >= 15x faster than the reference | {1000 * full_t:.0f} ms vs {1000 * ref_t:.0f} ms: "
+        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {ok(ref_t / full_t >= 15)} |",
+        f"| preview >= 50x faster | {1000 * prev_t:.0f} ms: {ref_t / prev_t:.1f}x (medians "
+        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {ok(ref_t / prev_t >= 50)} |",
+        f"| preview NADEC within 20 % of full | {100 * prev:.3f} % vs {100 * ours:.3f} % ({100 * (prev / ours - 1):+.0f} %) | {ok(prev <= 1.2 * ours)} |",
+        f"| peak memory < 1 GB per frame | peak RSS {mem_full[1]:.0f} MB full, {mem_prev[1]:.0f} MB preview, "
+        f"of which {mem_full[0]:.0f} / {mem_prev[0]:.0f} MB before the upscale (interpreter, numba, "
+        f"libraries, the frame): the upscale adds {mem_full[1] - mem_full[0]:.0f} / "
+        f"{mem_prev[1] - mem_prev[0]:.0f} MB | {ok(max(mem_full[1], mem_prev[1]) < 1024)} |",
+        "",
+        f"The ground truth itself scores NADEC {100 * gt_nadec:.3f} % on these scenes: the metric's 3-sigma intervals "
+        "come from the bicubic base, so on Middlebury (object = a GT depth segment, patches holding slanted "
+        "surfaces and other objects) a correct depth is penalised and smoothing is rewarded. Per scene:",
+        "",
+        "| scene | " + " | ".join(names) + " |",
+        "|" + "---|" * (len(names) + 1),
+        "| GT NADEC % | " + " | ".join(f"{100 * fl[n][0]:.2f}" for n in names) + " |",
+        "| GT flying % | " + " | ".join(f"{100 * fl[n][1]:.1f}" for n in names) + " |",
+        "| GT + noise (default's smooth RMSE) flying % | " + " | ".join(f"{100 * fl[n][2]:.1f}" for n in names) + " |",
+        "",
+        "## Quality: every method, and each extension alone on top of the paper",
+        "",
+        "NADEC in % per scene (best in bold), then means over the primary scenes; flying % = pixels within one ToF "
+        "pixel of a GT depth edge whose depth lies between the two surfaces by more than 5 cm (`depthkey bench`'s "
+        "measure). `paper` = `**PAPER` (every switch off); `+x` = the paper with one switch on; `default` = all on.",
+        "",
+        quality_table(rows, names, comparisons, VARIANTS),
+        "",
+    ]
+    if rows_noisy:
+        nn = [s.name for s in noisy]
+        md += ["Provided noisy low-res inputs (downsampled GT + noise, no flying pixels):", "",
+               quality_table(rows_noisy, nn, comparisons, {"paper": 0, "default": 0}), ""]
+    if rows_seeds:
+        cm = [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons]
+        md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}; the settings were chosen on "
+               "these, so the primary table above is an independent noise realisation):", "",
+               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "preview": 0}), ""]
+    md += [
+        "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
+        "",
+        f"Interleaved rounds ({args.repeat}), best and median per case; ratios to the reference of the same run.",
+        "",
+        "| case | best ms | median ms | speed-up (best) | speed-up (median) |",
+        "|---|---|---|---|---|",
+    ]
+    for k, v in times.items():
+        b, m = 1000 * min(v), 1000 * float(np.median(v))
+        md.append(f"| {k} | {b:.1f} | {m:.1f} | {ref_t * 1000 / b:.1f}x | {med[ref_key] * 1000 / m:.1f}x |")
+    md += [
+        "",
+        "The reference is a plain implementation of the paper: `skimage.segmentation.slic(rgb, n_segments=14400, "
+        "start_label=0)` (default 10 iterations, its own L*a*b* conversion), the bicubic base and the histogram mode "
+        "per superpixel with `np.bincount`. The per-stage rows are parts of the full case (timed separately).",
+        "",
+        "![quality and speed](superpixel_upscale.png)",
+        "",
+    ]
+    os.makedirs(args.out, exist_ok=True)
+    plot(os.path.join(args.out, "superpixel_upscale.png"), rows, names, comparisons, VARIANTS, times, ref_key)
+    with open(os.path.join(args.out, "superpixel_upscale.md"), "w", encoding="utf-8") as fh:
+        fh.write("\n".join(md) + "\n")
+    log(f"wrote {os.path.join(args.out, 'superpixel_upscale.md')}")
+    print("\n".join(md[:20]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
