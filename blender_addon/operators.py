@@ -23,7 +23,7 @@ _method_items_cache: list = []
 
 
 def _method_items(self, context):
-    names = list(_NAIVE_METHODS)
+    names = ["superpixel"] + list(_NAIVE_METHODS)  # the first item is the default
     try:
         from depthkey.upscale import UPSCALE_METHODS  # noqa: PLC0415 - optional, grows with the core
 
@@ -125,6 +125,8 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
                            description="Process every frame on disk of the chosen frame's sequence (or the Frames below)")
     frames: StringProperty(name="Frames", default="", description="Frames to process, e.g. 1001-1010 (empty: all on disk)")
     method: EnumProperty(name="Upscaler", items=_method_items, description="How the ToF depth is upscaled to the RGB raster")
+    fast: BoolProperty(name="Fast (Preview)", default=False,
+                       description="Superpixel upscaler's preview setting: half-resolution segmentation, about 3x faster")
     use_key: BoolProperty(name="Key", default=True, description="Also write a depth key pass (key.A)")
     near: FloatProperty(name="Near", default=1.2, min=0.0, description="Near end of the key (metres)", **LENGTH)
     far: FloatProperty(name="Far", default=2.05, min=0.0, description="Far end of the key (metres)", **LENGTH)
@@ -188,6 +190,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
             raise ValueError(f"Near ({self.near:g} m) must be less than Far ({self.far:g} m)")
         return dk.ProcessConfig(
             method=self.method,
+            fast=self.fast,
             near=self.near if self.use_key else None,
             far=self.far if self.use_key else None,
             softness=self.softness,
@@ -298,6 +301,9 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         if self.sequence:
             layout.prop(self, "frames")
         layout.prop(self, "method")
+        row = layout.row()
+        row.active = self.method == "superpixel"
+        row.prop(self, "fast")
         layout.prop(self, "use_key")
         col = layout.column()
         col.active = self.use_key

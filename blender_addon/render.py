@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", metavar="LIST", help="e.g. 1001-1010, 1001-1010x2, 1001,1005 (default: the plate's frame, or the scene range)")
     p.add_argument("--out", required=True, metavar="PATTERN", help="composite file pattern, e.g. render.####.exr")
     p.add_argument("--work-dir", metavar="DIR", help="where the processed plates go (default: <out folder>/depthkey)")
-    p.add_argument("--method", default="bicubic", help="depth upscaler (default: bicubic)")
+    p.add_argument("--method", default="superpixel", help="depth upscaler (default: superpixel)")
+    p.add_argument("--fast", action="store_true", help="the superpixel upscaler's preview setting (about 3x faster)")
     p.add_argument("--near", type=float, metavar="M", help="depth key near (metres): sets the result's key and every DK Depth Key node")
     p.add_argument("--far", type=float, metavar="M", help="depth key far (metres)")
     p.add_argument("--softness", type=float, metavar="M", help="depth key softness (metres)")
@@ -151,7 +152,7 @@ def run(args) -> int:
             scene.eevee.taa_render_samples = args.samples
     if args.percentage is not None:
         scene.render.resolution_percentage = args.percentage
-    config = dk.ProcessConfig(method=args.method, near=args.near, far=args.far, softness=args.softness or 0.0,
+    config = dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far, softness=args.softness or 0.0,
                               invert=args.invert)
     for f in wanted:
         plate = frames.expand(args.plate, f) if frames.has_token(args.plate) else args.plate

@@ -25,6 +25,9 @@ from .plate import Plate, read_plate, write_plate, write_result
 from .register import Registration, register_depth
 from .superpixels import SUPERPIXEL_METHODS, segment
 from .upscale import UPSCALE_METHODS, upscale
+from .upscale.superpixel import PAPER as SUPERPIXEL_PAPER
+from .upscale.superpixel import PREVIEW as SUPERPIXEL_PREVIEW
+from .facets import facet_superpixels, flying_pixels
 
 __all__ = [
     "__version__",
@@ -49,6 +52,10 @@ __all__ = [
     "SUPERPIXEL_METHODS",
     "upscale",
     "UPSCALE_METHODS",
+    "SUPERPIXEL_PAPER",
+    "SUPERPIXEL_PREVIEW",
+    "facet_superpixels",
+    "flying_pixels",
     "Plate",
     "read_plate",
     "write_plate",

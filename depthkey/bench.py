@@ -48,6 +48,24 @@ from .errors import DepthKeyError, ParameterError
 __all__ = ["Scene", "load_scenes", "run_upscaling_bench", "main"]
 
 MIDDLEBURY_2005 = ("art_big", "books_big", "moebius_big")
+
+#: Table-1 rows that are settings of the superpixel upscaler rather than methods of their own.
+SUPERPIXEL_SETTINGS = {
+    "superpixel-paper": "the plain method of Hach et al. (every extension off: ``SUPERPIXEL_PAPER``)",
+    "superpixel-fast": "the preview setting (``preview=True``, ``depthkey process --fast``)",
+}
+
+
+def run_method(name: str, rgb: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Upscale with a method of ``UPSCALE_METHODS`` or a setting of :data:`SUPERPIXEL_SETTINGS`."""
+    from .upscale import upscale
+    from .upscale.superpixel import PAPER
+
+    if name == "superpixel-paper":
+        return upscale(rgb, grid, method="superpixel", **PAPER)
+    if name == "superpixel-fast":
+        return upscale(rgb, grid, method="superpixel", preview=True)
+    return upscale(rgb, grid, method=name)
 PATCHES = 12
 
 
@@ -255,8 +273,6 @@ def _timed(fn, *args, **kwargs):
 
 def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
     """Seconds per 1920x1080 RGB + 160x90 ToF frame for each method (same run, warm kernels)."""
-    from .upscale import upscale
-
     rng = np.random.default_rng(0)
     H, W = 1080, 1920
     yy, xx = np.mgrid[0:H, 0:W]
@@ -271,10 +287,10 @@ def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
     small_rgb, small = rgb[:108, :192], grid[:9, :16]
     times = {}
     for m in methods:
-        upscale(small_rgb, small, method=m)  # warm-up: numba compilation
+        run_method(m, small_rgb, small)  # warm-up: numba compilation
         best = np.inf
         for _ in range(repeat):
-            _, dt = _timed(upscale, rgb, grid, method=m)
+            _, dt = _timed(run_method, m, rgb, grid)
             best = min(best, dt)
         times[m] = best
         _progress(f"  1080p {m:8s} {best:7.3f} s")
@@ -282,15 +298,13 @@ def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
 
 
 def run_upscaling_bench(scenes: list[Scene], methods: list[str]) -> list[Row]:
-    from .upscale import upscale
-
     rows = []
     total = len(scenes) * len(methods)
     k = 0
     for scene in scenes:
         for m in methods:
             k += 1
-            depth, dt = _timed(upscale, scene.rgb, scene.grid, method=m)
+            depth, dt = _timed(run_method, m, scene.rgb, scene.grid)
             row = _evaluate(scene, depth, m, dt)
             rows.append(row)
             _progress(f"[{k:3d}/{total}] {scene.name:22s} {m:10s} NADEC {100 * row.nadec:6.2f} %  RMSE {100 * row.rmse:6.2f} cm  {dt:6.2f} s")
@@ -418,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--superpixels-only", action="store_true",
                    help="only the superpixel quality benchmark (boundary recall / UE vs Middlebury), superpixel_quality.md")
     args = p.parse_args(argv)
-    methods = args.methods or list(UPSCALE_METHODS)
+    methods = args.methods or list(UPSCALE_METHODS) + list(SUPERPIXEL_SETTINGS)
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()
     if args.superpixels_only:
@@ -449,10 +463,8 @@ def main(argv: list[str] | None = None) -> int:
         "![crops](crops.png)",
     ]
     # Figure 10 on the first scene with flying pixels
-    from .upscale import upscale
-
     fig_scene = scenes[0]
-    depths = {m: upscale(fig_scene.rgb, fig_scene.grid, method=m) for m in methods}
+    depths = {m: run_method(m, fig_scene.rgb, fig_scene.grid) for m in methods}
     crop_figure(os.path.join(args.out, "crops.png"), fig_scene, depths)
     if not args.no_sweep and "superpixel" in methods:
         _write_sweep(scenes, args.out, t_start)

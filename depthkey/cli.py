@@ -55,7 +55,8 @@ def _cmd_process(args) -> int:
             raise DepthKeyError("give the key either as --key NEAR:FAR or as --near/--far, not both")
         near, far = args.key
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
-                           antialias=args.antialias, layers=args.layers, deep=args.deep)
+                           antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
+                           segmentation=args.segmentation, n_segments=args.superpixels)
     written = process_file(args.plate, args.output, config, calibration=args.calibration, preview=args.preview)
     for kind, path in written.items():
         print(f"wrote {kind}: {path}")
@@ -93,6 +94,16 @@ def _metres(text: str) -> float:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, found {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="depthkey",
@@ -114,7 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and the depth layers <layer>.R/G/B/A; optionally a deep EXR.")
     p.add_argument("plate", help="plate EXR")
     p.add_argument("-o", "--output", required=True, metavar="OUT.exr", help="result EXR to write")
-    p.add_argument("--method", default="bicubic", help="upscaling method (default: bicubic)")
+    p.add_argument("--method", default="superpixel",
+                   help="upscaling method (default: superpixel, the maximum-likelihood superpixel upscaler)")
+    p.add_argument("--fast", action="store_true",
+                   help="superpixel upscaler's preview setting: half-resolution segmentation, about 3x faster")
+    p.add_argument("--segmentation", default="slic", metavar="ENGINE",
+                   help="superpixel engine: slic (default), seeds, ers or crs")
+    p.add_argument("--superpixels", type=_count, metavar="N", help="superpixels per frame (default: one per ToF sample)")
     p.add_argument("--near", type=_metres, metavar="M", help="near end of the key in metres")
     p.add_argument("--far", type=_metres, metavar="M", help="far end of the key in metres")
     p.add_argument("--softness", type=_metres, default=0.0, metavar="M", help="key falloff in metres (default 0: hard)")

@@ -22,7 +22,15 @@ class ProcessConfig:
     Attributes
     ----------
     method : str
-        Upscaling method (any name of ``depthkey.upscale.UPSCALE_METHODS``).
+        Upscaling method (any name of ``depthkey.upscale.UPSCALE_METHODS``); default
+        ``"superpixel"``, the maximum-likelihood superpixel upscaler (Hach et al. 2016, extended).
+    fast : bool
+        The superpixel upscaler's preview setting (``preview=True``: half-resolution
+        segmentation, about 3x faster, for on-set previews). Ignored by the other methods.
+    segmentation : str
+        Superpixel engine of the superpixel upscaler (``depthkey.SUPERPIXEL_METHODS``).
+    n_segments : int or None
+        Superpixels per frame for the superpixel upscaler (default: one per ToF sample).
     near, far : float or None
         Depth range of the key in metres; no key when either is None.
     softness : float
@@ -39,7 +47,10 @@ class ProcessConfig:
         Extra keyword arguments for the upscaler.
     """
 
-    method: str = "bicubic"
+    method: str = "superpixel"
+    fast: bool = False
+    segmentation: str = "slic"
+    n_segments: int | None = None
     near: float | None = None
     far: float | None = None
     softness: float = 0.0
@@ -54,6 +65,9 @@ class ProcessConfig:
             raise ParameterError("a key needs both near and far (metres)")
         if self.near is not None and self.near >= self.far:
             raise ParameterError(f"near must be less than far, found near={self.near:g} far={self.far:g}")
+        if self.n_segments is not None and (isinstance(self.n_segments, bool) or not isinstance(self.n_segments, int)
+                                            or self.n_segments < 1):
+            raise ParameterError(f"n_segments must be a positive whole number, found {self.n_segments!r}")
         if isinstance(self.layers, int) and self.layers < 2:
             raise ParameterError(f"layers must be at least 2, found {self.layers}")
 
@@ -66,6 +80,7 @@ class FrameResult:
     key: np.ndarray | None
     registration: Registration
     labels: np.ndarray | None = None
+    confidence: np.ndarray | None = None
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     depth_layers: list = field(default_factory=list)
 
@@ -82,14 +97,17 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
     # pre-image in the ToF raster; everything else works on the registered aligned grid
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
     reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None)
-    labels = None
+    labels = confidence = None
     if naive:
         depth = reg.base
     else:
         from .upscale import upscale
 
         if config.method == "superpixel":
-            depth, labels = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True, **config.method_params)
+            params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast))
+            params.update(config.method_params)
+            depth, labels, confidence = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True,
+                                                return_confidence=True, **params)
         else:
             depth = upscale(plate.rgb, reg.grid, method=config.method, **config.method_params)
     if labels is None and _needs_labels(config):
@@ -103,6 +121,10 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
     channels = {"depth.Z": depth}
     if key is not None:
         channels["key.A"] = key
+    if confidence is not None:
+        channels["confidence.A"] = confidence
+    if config.method == "superpixel" and labels is not None:
+        channels["superpixel.id"] = labels.astype(np.float32)  # exact up to 2**24 superpixels
     slices = []
     if config.layers is not None:
         from .layers import depth_layers, layer_channels
@@ -110,7 +132,8 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
         spec = dict(n_layers=config.layers) if isinstance(config.layers, int) else dict(planes=config.layers)
         slices = depth_layers(plate.rgb, depth, alpha=plate.alpha, labels=labels if config.antialias else None, **spec)
         channels.update(layer_channels(slices))
-    return FrameResult(depth=depth, key=key, registration=reg, labels=labels, layers=channels, depth_layers=slices)
+    return FrameResult(depth=depth, key=key, registration=reg, labels=labels, confidence=confidence, layers=channels,
+                       depth_layers=slices)
 
 
 def output_paths(out_path: str | os.PathLike, config: ProcessConfig) -> dict[str, str]:
@@ -145,7 +168,7 @@ def process_file(
     plate = read_plate(plate_path, calibration=calibration)
     result = process_plate(plate, config)
     attrs = {
-        "depthkey:method": config.method,
+        "depthkey:method": config.method + (" (fast)" if config.fast and config.method == "superpixel" else ""),
         "depthkey:source": os.path.basename(os.fspath(plate_path)),
         "depthkey:colorEncoding": "linear-rec709",
     }

@@ -44,19 +44,57 @@ def test_process_writes_depth_and_key(independent_plate, tmp_path):
     assert "wrote exr:" in r.stdout and "wrote preview:" in r.stdout
     inp = oiio.ImageInput.open(str(out))
     spec = inp.spec()
-    assert list(spec.channelnames) == ["R", "G", "B", "depth.Z", "key.A"]
-    px = inp.read_image(0, 0, 0, 5, "float")
+    names = list(spec.channelnames)
+    assert names == ["R", "G", "B", "confidence.A", "depth.Z", "key.A", "superpixel.id"]
+    assert spec.getattribute("depthkey:method") == "superpixel"
+    px = inp.read_image(0, 0, 0, len(names), "float")
     inp.close()
     rgb, _ = step_scene()
     np.testing.assert_allclose(px[..., :3], rgb, atol=1e-3)
-    z, key = px[..., 3], px[..., 4]
+    conf, z, key, ids = (px[..., names.index(n)] for n in ("confidence.A", "depth.Z", "key.A", "superpixel.id"))
     assert abs(z[50, 10] - 1.0) < 1e-4 and abs(z[50, 180] - 3.0) < 1e-4
     assert key[50, 10] == 1 and key[50, 180] == 0
     assert set(np.unique(key)) <= {0.0, 1.0}
+    assert 0.0 <= conf.min() and conf.max() <= 1.0 and conf[50, 10] > 0.5
+    assert np.array_equal(ids, np.round(ids)) and ids.min() == 0 and ids.max() >= 4
+    # every superpixel has one depth (a constant or plane per region): ids never straddle the step
+    assert ids[50, 10] != ids[50, 180]
     assert sorted(os.listdir(out.parent)) == ["p.png", "res.exr"]
     png = oiio.ImageInput.open(str(tmp_path / "out" / "p.png"))
     assert png.spec().width == 3 * 192  # RGB | depth | key
     png.close()
+
+
+def test_process_other_method_and_fast(independent_plate, tmp_path):
+    path = independent_plate()
+    out = tmp_path / "bicubic.exr"
+    r = run("process", path, "-o", out, "--method", "bicubic")
+    assert r.returncode == 0, r.stderr
+    inp = oiio.ImageInput.open(str(out))
+    assert list(inp.spec().channelnames) == ["R", "G", "B", "depth.Z"]
+    inp.close()
+    fast = tmp_path / "fast.exr"
+    r = run("process", path, "-o", fast, "--fast", "--superpixels", "50", "--key", "0.5:2")
+    assert r.returncode == 0, r.stderr
+    inp = oiio.ImageInput.open(str(fast))
+    spec = inp.spec()
+    names = list(spec.channelnames)
+    assert spec.getattribute("depthkey:method") == "superpixel (fast)"
+    px = inp.read_image(0, 0, 0, len(names), "float")
+    inp.close()
+    z = px[..., names.index("depth.Z")]
+    assert abs(z[50, 10] - 1.0) < 1e-3 and abs(z[50, 180] - 3.0) < 1e-3
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--superpixels", "0"], "--superpixels: expected at least 1, found 0"),
+    (["--segmentation", "watershed"], "segmentation: expected one of 'slic', 'seeds', 'ers', 'crs', found 'watershed'"),
+])
+def test_process_bad_superpixel_options(independent_plate, tmp_path, args, needle):
+    out = tmp_path / "o.exr"
+    r = run("process", independent_plate(), "-o", out, *args)
+    assert r.returncode != 0 and needle in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
 
 
 def _bad_plates(independent_plate, tmp_path):
@@ -126,7 +164,9 @@ def test_process_sample_plate_keys_the_actor(tmp_path):
     gt = read_plate(sample).ground_truth["mask.actor"] > 0.5
     inp = oiio.ImageInput.open(str(out))
     assert (inp.spec().width, inp.spec().height) == (1920, 1080)
-    key = inp.read_image(0, 0, 4, 5, "float")[..., 0] > 0.5
+    names = list(inp.spec().channelnames)
+    k = names.index("key.A")
+    key = inp.read_image(0, 0, k, k + 1, "float")[..., 0] > 0.5
     inp.close()
     iou = (key & gt).sum() / (key | gt).sum()
     assert iou > 0.9, iou
@@ -139,7 +179,8 @@ def test_process_key_layers_deep(independent_plate, tmp_path):
     assert r.returncode == 0, r.stderr
     spec = oiio.ImageInput.open(str(out)).spec()
     names = list(spec.channelnames)
-    assert names[:5] == ["R", "G", "B", "depth.Z", "key.A"]
+    assert names[:3] == ["R", "G", "B"]
+    assert {"depth.Z", "key.A", "confidence.A", "superpixel.id"} <= set(names)
     layer_alpha = [n for n in names if n.startswith("layer") and n.endswith(".A")]
     assert len(layer_alpha) == 2
     deep = oiio.ImageInput.open(str(tmp_path / "r.deep.exr"))
