@@ -109,7 +109,7 @@ def stage_sources(stage: Path) -> None:
     """Copy the add-on and the node specs into the staging folder (replacing it)."""
     if stage.exists():
         shutil.rmtree(stage)
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build_extension.py", "wheels")
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build_extension.py", "wheels", "tools")
     shutil.copytree(HERE, stage, ignore=ignore)
     specs = stage / "nodes"
     specs.mkdir()

@@ -17,7 +17,8 @@ import bpy
 from . import compat
 
 _HERE = Path(__file__).resolve().parent
-COLUMN_WIDTH, ROW_HEIGHT = 200.0, 170.0
+COLUMN_WIDTH, ROW_HEIGHT = 230.0, 170.0
+NODE_WIDTH = 180.0  # wide enough for the specs' labels ("Softness, at least 1 mm")
 
 
 def spec_folder() -> Path:
@@ -83,6 +84,7 @@ def build_group(tree, spec: dict) -> None:
         node.label = entry.get("label", "")
         col, row = pos[entry["id"]]
         node.location = (col * COLUMN_WIDTH, -row * ROW_HEIGHT)
+        node.width = NODE_WIDTH
         if entry["kind"] == "math":
             node.operation = entry["operation"]
             node.use_clamp = bool(entry.get("use_clamp", False))

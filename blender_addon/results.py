@@ -95,7 +95,7 @@ def add_result_nodes(tree, image, *, location=(-900.0, 300.0), frames=None, scal
         for i, role in enumerate(["rgb"] + [p for p in PASSES if p in sockets]):
             s = compat.new_node(tree, "scale")
             compat.set_scale_to_render_size(s, nearest=role == "objectid")
-            s.location = (x + 300, y - 120 * i)
+            s.location = (x + 300, y - 220 * i)  # a Scale node is ~190 units tall
             s.label = f"{role} to render size"
             s[ROLE] = role
             tree.links.new(sockets[role], s.inputs[0])
