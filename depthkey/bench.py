@@ -241,6 +241,7 @@ class Row:
     rmse_smooth: float
     flying: float
     seconds: float
+    orphan: float = float("nan")
 
 
 def scene_nadec(scene: Scene, depth: np.ndarray) -> float:
@@ -262,6 +263,7 @@ def _evaluate(scene: Scene, depth: np.ndarray, method: str, seconds: float) -> R
         rmse_smooth=rmse(depth, scene.gt, mask=scene.smooth),
         flying=float(flying_pixel_rate(depth, scene.gt, edge_width=int(round(factor)), noise=0.05, noise_relative=0.0)),
         seconds=seconds,
+        orphan=float(flying_pixel_rate(depth, scene.gt, edge_width=int(round(factor)), noise=0.05, rule="orphan")),
     )
 
 
@@ -322,8 +324,8 @@ def _fmt(v: float, best: bool, digits: int = 2) -> str:
 def table_markdown(rows: list[Row], methods: list[str], scenes: list[str], times: dict[str, float]) -> str:
     by = {(r.method, r.scene): r for r in rows}
     lines = []
-    head = "| method | " + " | ".join(scenes) + " | mean | RMSE cm | RMSE smooth cm | flying % | s/frame 1080p |"
-    lines += [head, "|" + "---|" * (len(scenes) + 6)]
+    head = "| method | " + " | ".join(scenes) + " | mean | RMSE cm | RMSE smooth cm | flying % | orphan % | s/frame 1080p |"
+    lines += [head, "|" + "---|" * (len(scenes) + 7)]
     means = {m: float(np.mean([by[(m, s)].nadec for s in scenes])) for m in methods}
     best_scene = {s: min(by[(m, s)].nadec for m in methods) for s in scenes}
     best_mean = min(means.values())
@@ -332,8 +334,10 @@ def table_markdown(rows: list[Row], methods: list[str], scenes: list[str], times
         rm = np.nanmean([by[(m, s)].rmse for s in scenes]) * 100
         rs = np.nanmean([by[(m, s)].rmse_smooth for s in scenes]) * 100
         fl = np.nanmean([by[(m, s)].flying for s in scenes]) * 100
+        orph = np.nanmean([by[(m, s)].orphan for s in scenes]) * 100
         t = times.get(m, float("nan"))
-        lines.append(f"| {m} | " + " | ".join(cells) + f" | {_fmt(100 * means[m], means[m] == best_mean)} | {rm:.2f} | {rs:.2f} | {fl:.2f} | {t:.3f} |")
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {_fmt(100 * means[m], means[m] == best_mean)} | {rm:.2f} | {rs:.2f} | {fl:.2f} | {orph:.2f} |"
+                     f" {t:.3f} |")
     return "\n".join(lines)
 
 
@@ -452,7 +456,9 @@ def main(argv: list[str] | None = None) -> int:
         f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()} ({os.cpu_count()} cores), {time.time() - t_start:.0f} s in all.",
         "NADEC in % (lower is better, best per scene in **bold**); RMSE over all pixels and over smooth",
         "surfaces (farther than two ToF pixels from a GT depth edge); flying % = pixels near GT edges whose",
-        "depth lies between the two surfaces by more than 5 cm; s/frame on 1920x1080 RGB + 160x90 ToF.",
+        "depth lies between the two surfaces by more than 5 cm; orphan % = those of them whose depth no ground-truth",
+        "pixel within one ToF pixel has either (depths that belong to nothing: the ground truth scores 0, where it",
+        "scores several % flying on slanted surfaces); s/frame on 1920x1080 RGB + 160x90 ToF.",
         "",
         table_markdown(rows, methods, names, times),
         "",

@@ -45,7 +45,7 @@ from numbers import Integral, Real
 
 import numpy as np
 from scipy import ndimage
-from numba import njit
+from numba import njit, prange
 
 from .errors import ParameterError
 
@@ -622,6 +622,33 @@ def _segments_kernel(g, threshold, min_jump):
 # flying pixels
 # --------------------------------------------------------------------------------------------
 
+FLYING_RULES = ("between", "orphan")
+
+
+@njit(cache=True, parallel=True)
+def _orphans(cand, d, g, r, noise, noise_rel):  # pragma: no cover - numba
+    """Keep the candidates whose depth no finite ground-truth pixel within ``r`` matches."""
+    H, W = cand.shape
+    out = np.zeros((H, W), np.bool_)
+    for y in prange(H):
+        for x in range(W):
+            if not cand[y, x]:
+                continue
+            z = d[y, x]
+            tol = noise + noise_rel * z
+            hit = False
+            for v in range(max(0, y - r), min(H, y + r + 1)):
+                for u in range(max(0, x - r), min(W, x + r + 1)):
+                    q = g[v, u]
+                    if abs(q - z) <= tol:  # False for NaN
+                        hit = True
+                        break
+                if hit:
+                    break
+            out[y, x] = not hit
+    return out
+
+
 def flying_pixel_rate(
     depth,
     gt,
@@ -631,6 +658,7 @@ def flying_pixel_rate(
     noise_relative: float = 0.0,
     edge_threshold: float = 0.05,
     min_jump: float = 0.0,
+    rule: str = "between",
     return_map: bool = False,
 ):
     """Share of pixels near ground-truth depth edges whose depth floats between the surfaces.
@@ -645,6 +673,11 @@ def flying_pixel_rate(
     4. A band pixel is *flying* when ``lo + tol(lo) < depth < hi - tol(hi)`` with
        ``tol(z) = noise + noise_relative * z``: between the surfaces and farther than the noise
        from both.
+    5. With ``rule="orphan"`` it must also *belong to nothing*: no finite ``gt`` pixel in the
+       same window lies within ``tol`` of its depth. Step 4 alone counts every depth between
+       the window's extremes, so on slanted or curved surfaces near an edge (Middlebury) even
+       the ground truth scores several percent; with the orphan rule the ground truth scores
+       exactly 0 and a correct depth of a slanted surface is never a flying pixel.
 
     Parameters
     ----------
@@ -660,6 +693,8 @@ def flying_pixel_rate(
         Additional tolerance proportional to the surface depth (e.g. 0.005 = 0.5 %), default 0.
     edge_threshold, min_jump : float, optional
         Jump criterion for the ground-truth edges, as ``threshold`` / ``min_jump`` of :func:`depth_edges`.
+    rule : {"between", "orphan"}, optional
+        ``"between"`` (default): steps 1-4; ``"orphan"``: also step 5.
     return_map : bool, optional
         Also return the (H, W) bool map of flying pixels.
 
@@ -689,6 +724,8 @@ def flying_pixel_rate(
     if not isinstance(return_map, (bool, np.bool_)):
         raise ParameterError(f"return_map: expected a bool, found {return_map!r}")
     _edge_params(edge_threshold, min_jump, "edge_threshold")
+    if rule not in FLYING_RULES:
+        raise ParameterError(f"rule: expected one of {', '.join(map(repr, FLYING_RULES))}, found {rule!r}")
     edges = depth_edges(gt, threshold=edge_threshold, min_jump=min_jump)
 
     g = gt.astype(np.float32, copy=False)
@@ -701,6 +738,9 @@ def flying_pixel_rate(
     hi = ndimage.maximum_filter(np.where(finite_g, g, -np.inf).astype(np.float32), size=size, mode="nearest")
     with np.errstate(invalid="ignore"):
         flying = band & (d > lo + (noise + noise_relative * lo)) & (d < hi - (noise + noise_relative * hi))
+    if rule == "orphan" and flying.any():
+        flying = _orphans(np.ascontiguousarray(flying), np.ascontiguousarray(d, dtype=np.float32),
+                          np.ascontiguousarray(g, dtype=np.float32), edge_width + 1, float(noise), float(noise_relative))
     n_band = int(np.count_nonzero(band))
     rate = float(np.count_nonzero(flying)) / n_band if n_band else float("nan")
     return (rate, flying) if return_map else rate

@@ -282,6 +282,25 @@ def test_flying_pixel_rate_hand_computed():
     assert flying_pixel_rate(depth, gt, edge_width=1) == pytest.approx(7 / 23)
 
 
+def test_flying_pixel_rate_orphan_rule_spares_slanted_surfaces():
+    # a slanted surface (1.0 -> 1.35 m over 8 columns) beside a far wall at 3.0 m
+    gt = np.tile(np.float32([1.0, 1.05, 1.1, 1.15, 1.2, 1.25, 1.3, 1.35, 3.0, 3.0, 3.0, 3.0]), (4, 1))
+    # the ground truth itself: between the window's extremes near the edge, but on a surface
+    assert flying_pixel_rate(gt.copy(), gt, edge_width=2, rule="between") > 0
+    assert flying_pixel_rate(gt.copy(), gt, edge_width=2, rule="orphan") == 0.0
+    depth = gt.copy()
+    depth[:, 7] = 2.2      # a mixed depth at the edge: between and on no surface -> flying
+    depth[0, 6] = 1.2      # wrong by 10 cm but the depth of the slanted surface two pixels left -> not flying
+    rate, fmap = flying_pixel_rate(depth, gt, edge_width=2, noise=0.01, rule="orphan", return_map=True)
+    expected = np.zeros(gt.shape, dtype=bool)
+    expected[:, 7] = True
+    np.testing.assert_array_equal(fmap, expected)
+    _, between = flying_pixel_rate(depth, gt, edge_width=2, noise=0.01, return_map=True)
+    assert between[0, 6] and between[:, 7].all()  # "between" also flags the slanted surface's depth
+    with pytest.raises(ParameterError, match="rule: expected one of 'between', 'orphan', found 'x'"):
+        flying_pixel_rate(depth, gt, rule="x")
+
+
 def test_flying_pixel_rate_flat_gt_is_nan_and_bad_input():
     flat = np.ones((5, 5), dtype=np.float32)
     assert math.isnan(flying_pixel_rate(flat, flat))
