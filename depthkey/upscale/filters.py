@@ -150,7 +150,12 @@ def _unknown(name, value, choices):
 
 
 @njit(parallel=True, cache=True)
-def _jbu_kernel(guide, gq, d, valid, base, radius, inv2ss, inv2sc, out):  # pragma: no cover
+def _joint_kernel(guide, gq, d, valid, base, alpha, use_depth, radius, inv2ss, inv2sc, inv2sd, out):  # pragma: no cover
+    """Joint bilateral upsampling over the valid samples of a ``(2 radius + 1)^2`` window.
+
+    Weight ``f * g`` (JBU) or, with ``use_depth``, ``f * (a g + (1 - a) h)`` (NAFDU) with the
+    spatial ``f``, colour ``g`` and depth ``h`` Gaussians and ``a = alpha`` at the nearest sample.
+    """
     H, W = out.shape
     h, w = d.shape
     sy = h / H
@@ -161,42 +166,7 @@ def _jbu_kernel(guide, gq, d, valid, base, radius, inv2ss, inv2sc, out):  # prag
         for x in range(W):
             fx = (x + 0.5) * sx - 0.5
             cx = int(math.floor(fx + 0.5))
-            g0 = guide[y, x, 0]
-            g1 = guide[y, x, 1]
-            g2 = guide[y, x, 2]
-            num = 0.0
-            den = 0.0
-            for i in range(max(cy - radius, 0), min(cy + radius + 1, h)):
-                dy2 = (i - fy) * (i - fy)
-                for j in range(max(cx - radius, 0), min(cx + radius + 1, w)):
-                    if not valid[i, j]:
-                        continue
-                    dx = j - fx
-                    e0 = g0 - gq[i, j, 0]
-                    e1 = g1 - gq[i, j, 1]
-                    e2 = g2 - gq[i, j, 2]
-                    dc2 = e0 * e0 + e1 * e1 + e2 * e2
-                    wt = math.exp(-(dy2 + dx * dx) * inv2ss - dc2 * inv2sc)
-                    num += wt * d[i, j]
-                    den += wt
-            out[y, x] = num / den if den > 1e-300 else base[y, x]
-
-
-@njit(parallel=True, cache=True)
-def _nafdu_kernel(
-    guide, gq, d, valid, base, alpha, radius, inv2ss, inv2sc, inv2sd, out
-):  # pragma: no cover
-    H, W = out.shape
-    h, w = d.shape
-    sy = h / H
-    sx = w / W
-    for y in prange(H):
-        fy = (y + 0.5) * sy - 0.5
-        cy = int(math.floor(fy + 0.5))
-        for x in range(W):
-            fx = (x + 0.5) * sx - 0.5
-            cx = int(math.floor(fx + 0.5))
-            a = alpha[min(max(cy, 0), h - 1), min(max(cx, 0), w - 1)]
+            a = alpha[min(max(cy, 0), h - 1), min(max(cx, 0), w - 1)] if use_depth else 1.0
             g0 = guide[y, x, 0]
             g1 = guide[y, x, 1]
             g2 = guide[y, x, 2]
@@ -212,14 +182,36 @@ def _nafdu_kernel(
                     e0 = g0 - gq[i, j, 0]
                     e1 = g1 - gq[i, j, 1]
                     e2 = g2 - gq[i, j, 2]
-                    dd = dp - d[i, j]
-                    f = math.exp(-(dy2 + dx * dx) * inv2ss)
-                    gc = math.exp(-(e0 * e0 + e1 * e1 + e2 * e2) * inv2sc)
-                    hd = math.exp(-dd * dd * inv2sd)
-                    wt = f * (a * gc + (1.0 - a) * hd)
+                    dc2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if use_depth:
+                        dd = dp - d[i, j]
+                        f = math.exp(-(dy2 + dx * dx) * inv2ss)
+                        gc = math.exp(-dc2 * inv2sc)
+                        hd = math.exp(-dd * dd * inv2sd)
+                        wt = f * (a * gc + (1.0 - a) * hd)
+                    else:
+                        wt = math.exp(-(dy2 + dx * dx) * inv2ss - dc2 * inv2sc)
                     num += wt * d[i, j]
                     den += wt
             out[y, x] = num / den if den > 1e-300 else base[y, x]
+
+
+def _joint_upsample(rgb, depth, sigma_spatial, sigma_color, radius, hole_radius, *, sigma_depth=None, alpha_of=None):
+    """Validate, build the guides and the base, run :func:`_joint_kernel`, finish (JBU / NAFDU)."""
+    rgb, depth = check_inputs(rgb, depth)
+    ss = check_number("sigma_spatial", sigma_spatial, low=0, low_open=True)
+    sc = check_number("sigma_color", sigma_color, low=0, low_open=True)
+    sd = 1.0 if sigma_depth is None else check_number("sigma_depth", sigma_depth, low=0, low_open=True)
+    r = check_number("radius", radius, low=1, integer=True)
+    alpha = alpha_of(depth, r) if alpha_of is not None else np.ones((1, 1), np.float32)
+    shape = rgb.shape[:2]
+    base, _, valid, far = base_depth(depth, shape, _hole(hole_radius))
+    guide = display_guide(rgb)
+    gq = _footprint_guide(guide, depth.shape)
+    d = np.where(valid, depth, 0.0).astype(np.float32)
+    out = np.empty(shape, np.float32)
+    _joint_kernel(guide, gq, d, valid, base, alpha, alpha_of is not None, r, 0.5 / ss**2, 0.5 / sc**2, 0.5 / sd**2, out)
+    return finish(out, far)
 
 
 def _footprint_guide(guide, shape):
@@ -276,18 +268,7 @@ def jbu(
     upsampling. ACM Trans. Graph. 26(3), 96.
     Hach et al. (2016), Table 1 ("JBU [19]").
     """
-    rgb, depth = check_inputs(rgb, depth)
-    ss = check_number("sigma_spatial", sigma_spatial, low=0, low_open=True)
-    sc = check_number("sigma_color", sigma_color, low=0, low_open=True)
-    r = check_number("radius", radius, low=1, integer=True)
-    shape = rgb.shape[:2]
-    base, _, valid, far = base_depth(depth, shape, _hole(hole_radius))
-    guide = display_guide(rgb)
-    gq = _footprint_guide(guide, depth.shape)
-    d = np.where(valid, depth, 0.0).astype(np.float32)
-    out = np.empty(shape, np.float32)
-    _jbu_kernel(guide, gq, d, valid, base, r, 0.5 / ss**2, 0.5 / sc**2, out)
-    return finish(out, far)
+    return _joint_upsample(rgb, depth, sigma_spatial, sigma_color, radius, hole_radius)
 
 
 def nafdu(
@@ -353,31 +334,19 @@ def nafdu(
     Fusion (M2SFA2).
     Hach et al. (2016), Table 1 ("NAFDU [4]").
     """
-    rgb, depth = check_inputs(rgb, depth)
-    ss = check_number("sigma_spatial", sigma_spatial, low=0, low_open=True)
-    sc = check_number("sigma_color", sigma_color, low=0, low_open=True)
-    sd = check_number("sigma_depth", sigma_depth, low=0, low_open=True)
     eps = check_number("epsilon", epsilon, low=0, low_open=True)
     tau = check_number("tau", tau)
-    r = check_number("radius", radius, low=1, integer=True)
-    shape = rgb.shape[:2]
-    base, _, valid, far = base_depth(depth, shape, _hole(hole_radius))
-    guide = display_guide(rgb)
-    gq = _footprint_guide(guide, depth.shape)
-    d = np.where(valid, depth, np.nan).astype(np.float32)
-    size = 2 * r + 1
-    hi = np.where(valid, d, -np.inf)
-    lo = np.where(valid, d, np.inf)
-    dmax = ndimage.maximum_filter(hi, size=size, mode="constant", cval=-np.inf)
-    dmin = ndimage.minimum_filter(lo, size=size, mode="constant", cval=np.inf)
-    rng = np.where(np.isfinite(dmax) & np.isfinite(dmin), dmax - dmin, 0.0)
-    alpha = (1.0 / (1.0 + np.exp(np.clip(-eps * (rng - tau), -60.0, 60.0)))).astype(np.float32)
-    d = np.where(valid, depth, 0.0).astype(np.float32)
-    out = np.empty(shape, np.float32)
-    _nafdu_kernel(
-        guide, gq, d, valid, base, alpha, r, 0.5 / ss**2, 0.5 / sc**2, 0.5 / sd**2, out
-    )
-    return finish(out, far)
+
+    def alpha_of(depth, r):  # blend weight per sample: the sigmoid of the window's depth range
+        valid = np.isfinite(depth)
+        size = 2 * r + 1
+        dmax = ndimage.maximum_filter(np.where(valid, depth, -np.inf), size=size, mode="constant", cval=-np.inf)
+        dmin = ndimage.minimum_filter(np.where(valid, depth, np.inf), size=size, mode="constant", cval=np.inf)
+        rng = np.where(np.isfinite(dmax) & np.isfinite(dmin), dmax - dmin, 0.0)
+        return (1.0 / (1.0 + np.exp(np.clip(-eps * (rng - tau), -60.0, 60.0)))).astype(np.float32)
+
+    return _joint_upsample(rgb, depth, sigma_spatial, sigma_color, radius, hole_radius, sigma_depth=sigma_depth,
+                           alpha_of=alpha_of)
 
 
 # --------------------------------------------------------------------------------------
