@@ -9,10 +9,18 @@ At 1920x1080 and ~2,000 / ~14,000 superpixels it times, in one process with
   (``convert2lab=False``, ``start_label=0``, ``enforce_connectivity=True``, same
   ``n_segments`` and ``max_num_iter``; ``compactness`` rescaled because scikit-image
   first rescales its input to [0, 1], so both weigh colour against space alike);
-* ``depthkey seeds``  -- ``depthkey.superpixels.seeds`` (OpenCV SEEDS + connectivity);
+* ``depthkey seeds``  -- ``depthkey.superpixels.seeds`` (OpenCV SEEDS + connectivity) on
+  the L*a*b* image (``lab=``), so it includes validation, building OpenCV's float32
+  [0, 1] input from L*a*b* and the connectivity post-step;
+  By default the frame is cut into one horizontal band per numba thread, SEEDS running
+  on the bands at once (OpenCV's SEEDS is single-threaded); ``tiles=1`` is one band.
 * ``opencv seeds``    -- ``cv2.ximgproc.createSuperpixelSEEDS`` + ``iterate`` + ``getLabels``
-  alone, on the same prepared input with the same parameters (raw labels, which may hold
-  a few disconnected fragments).
+  alone with the same parameters (raw labels, which may hold a few disconnected
+  fragments), twice: the bare call on the input prepared beforehand (the strictest
+  reference: it pays nothing for its input), and "from Lab", building that input from the
+  same L*a*b* image first (with the wrapper's own conversion), as depthkey's wrapper must.
+  The speed-up column compares depthkey's wrapper with the first, the "vs opencv from
+  Lab" row with the second.
 
 Boundary recall (tolerance 2 px) and achievable segmentation accuracy (ASA) are measured
 against the known region boundaries of the test image: a collage of the scikit-image
@@ -210,21 +218,34 @@ def main(argv=None):
             # interleaved: each round runs ours several times, then skimage once
             t_dk, t_dk_rgb, t_sk = _fast_and_slow(
                 [dk_lab, dk_rgb], sk, args.repeat, max(1, args.repeat_fast // args.repeat))
-        # OpenCV alone: the same input image, levels and request as depthkey's wrapper
+        # OpenCV alone: the same levels and request as depthkey's wrapper, on the input
+        # OpenCV needs (float32 [0, 1]^3): (a) bare, on the image prepared beforehand
+        # (the call alone, the strictest reference); (b) from the same L*a*b* image that
+        # depthkey's wrapper gets, so that both sides pay for building OpenCV's input
+        # (with the wrapper's own conversion, the fastest one at hand)
         levels, request = dk_seeds_mod._choose_levels(k, W, H, None)
-        unit = dk_seeds_mod._lab_to_unit(lab)
-        t_ds, t_cv = best_times(
+        unit, _ = dk_seeds_mod._lab_to_unit(lab)
+
+        def cv_call(img):
+            return dk_seeds_mod._opencv_seeds(img, request, num_levels=levels, prior=2,
+                                              histogram_bins=5, iterations=4,
+                                              double_step=False)
+
+        t_ds, t_ds1, t_cv, t_cv_lab = best_times(
             [lambda: dk_seeds_mod.seeds(rgb, n_segments=k, lab=lab),
-             lambda: dk_seeds_mod._opencv_seeds(unit, request, num_levels=levels, prior=2,
-                                                histogram_bins=5, iterations=4,
-                                                double_step=False)],
-            [args.repeat, args.repeat])
+             lambda: dk_seeds_mod.seeds(rgb, n_segments=k, lab=lab, tiles=1),
+             lambda: cv_call(unit),
+             lambda: cv_call(dk_seeds_mod._lab_to_unit(lab)[0])],
+            [args.repeat] * 4)
 
         rows.append((k, "depthkey slic (Lab given)", t_dk, t_sk))
         rows.append((k, "depthkey slic (from RGB)", t_dk_rgb, t_sk))
         rows.append((k, "skimage slic (Lab given)", t_sk, t_sk))
-        rows.append((k, "depthkey seeds (Lab given)", t_ds, t_cv))
-        rows.append((k, "opencv seeds (raw labels)", t_cv, t_cv))
+        rows.append((k, "depthkey seeds (Lab given; default: bands in parallel)", t_ds, t_cv))
+        rows.append((k, "depthkey seeds vs opencv from Lab", t_ds, t_cv_lab))
+        rows.append((k, "depthkey seeds, one band (tiles=1, Lab given)", t_ds1, t_cv))
+        rows.append((k, "opencv seeds (bare call, input prepared)", t_cv, t_cv))
+        rows.append((k, "opencv seeds (from Lab: input built + call)", t_cv_lab, t_cv_lab))
         rows.append((k, "(rgb_to_lab alone)", t_lab[:2] + (None,), None))
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -239,10 +260,13 @@ def main(argv=None):
         "|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for k, name, (t, c, lbl), ref in rows:
-        nseg = "" if lbl is None or "from RGB" in name else str(int(lbl.max()) + 1)
+        nseg = "" if lbl is None or "from RGB" in name or " vs " in name \
+            else str(int(lbl.max()) + 1)
         br = "" if (gt is None or not nseg) else f"{boundary_recall(lbl, gt):.3f}"
         ac = "" if (gt is None or not nseg) else f"{asa(lbl, gt):.4f}"
-        ratio = "" if ref is None or not np.isfinite(ref[0]) else f"{ref[0] / t:.1f}x"
+        ratio = "" if ref is None or not np.isfinite(ref[0]) else ref[0] / t
+        if ratio != "":  # two decimals near 1 (SEEDS' bar is "no slower")
+            ratio = f"{ratio:.2f}x" if ratio < 10 else f"{ratio:.1f}x"
         lines.append(f"| {k} | {name} | {t * 1000:.1f} | {c * 1000:.1f} | {nseg} | {br} "
                      f"| {ac} | {ratio} |")
     text = "\n".join(lines)

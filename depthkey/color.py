@@ -279,6 +279,53 @@ def _lab_kernel(src, m, epsilon, kappa, out):  # pragma: no cover - compiled
             out[i, j, 2] = 200.0 * (fy - fz)
 
 
+# float32 bit pattern trick for a first cube-root estimate (within ~4 % for normal floats):
+# bits(t^(1/3)) ~ bits(t) / 3 + _CBRT_MAGIC
+_CBRT_MAGIC = 709921077
+
+
+@njit(cache=True, parallel=True)
+def _lab_kernel_vec(src, m, epsilon, kappa, out):  # pragma: no cover - compiled
+    """:func:`_lab_kernel` in SIMD-friendly passes over each row: the tristimulus ratios
+    (float64), a bit-pattern estimate of their cube roots (float32), two Halley steps
+    ``y <- y (y^3 + 2t) / (2y^3 + t)`` in float64 (cubic convergence: 4e-2 -> 1e-5 ->
+    1e-15), the linear segment below ``epsilon`` by selection. No exp/log calls, so
+    the loops vectorise; the result equals ``_lab_kernel``'s to ~1e-12."""
+    h, w = src.shape[0], src.shape[1]
+    n = 3 * w
+    for i in prange(h):
+        t64 = np.empty(n, dtype=np.float64)
+        t32 = np.empty(n, dtype=np.float32)
+        for j in range(w):
+            r = np.float64(src[i, j, 0])
+            g = np.float64(src[i, j, 1])
+            b = np.float64(src[i, j, 2])
+            for c in range(3):
+                t = m[c, 0] * r + m[c, 1] * g + m[c, 2] * b
+                t = 0.0 if t < 0.0 else t  # clip negative (non-physical) ratios; NaN passes
+                t64[3 * j + c] = t
+                t32[3 * j + c] = np.float32(t)
+        bits = t32.view(np.int32)
+        for k in range(n):
+            bits[k] = bits[k] // 3 + _CBRT_MAGIC
+        for k in range(n):
+            t = t64[k]
+            y = np.float64(t32[k])
+            y3 = y * y * y
+            y = y * (y3 + 2.0 * t) / (2.0 * y3 + t)
+            y3 = y * y * y
+            y = y * (y3 + 2.0 * t) / (2.0 * y3 + t)
+            f = y if t > epsilon else kappa * t + 16.0 / 116.0
+            t64[k] = t if t == np.inf else f
+        for j in range(w):
+            fx = t64[3 * j]
+            fy = t64[3 * j + 1]
+            fz = t64[3 * j + 2]
+            out[i, j, 0] = 116.0 * fy - 16.0
+            out[i, j, 1] = 500.0 * (fx - fy)
+            out[i, j, 2] = 200.0 * (fy - fz)
+
+
 # --------------------------------------------------------------------------------------------
 # Cached colour-science matrices
 # --------------------------------------------------------------------------------------------
@@ -513,7 +560,7 @@ def rgb_to_lab(rgb_linear) -> np.ndarray:
     """
     src = _check_rgb(rgb_linear, "rgb_linear")
     out = np.empty(src.shape, dtype=np.float32)
-    _lab_kernel(src, _lab_matrix(), _LAB_EPSILON, _LAB_KAPPA, out)
+    _lab_kernel_vec(src, _lab_matrix(), _LAB_EPSILON, _LAB_KAPPA, out)
     return out
 
 

@@ -382,3 +382,23 @@ def test_bad_dtypes_raise_parameter_error(dtype):
         decode_to_linear(bad, "linear-rec709")
     with pytest.raises(ParameterError, match=r"^rgb_linear: "):
         rgb_to_lab(bad)
+
+
+def test_lab_vectorised_kernel_matches_reference_kernel():
+    # rgb_to_lab's kernel (bit-pattern cube-root estimate + two Halley steps) against the
+    # straightforward exp/log kernel, over the whole float32 range, zeros, the linear
+    # segment's end, denormals, inf and NaN
+    rng = np.random.default_rng(8)
+    v = np.concatenate([10.0 ** rng.uniform(-40, 38, 3000), rng.uniform(0, 2, 3000),
+                        [0.0, color._LAB_EPSILON, 1e-45, 3.4e38, np.inf, np.nan, -1.0,
+                         -np.inf, 0.5]]).astype(np.float32)
+    rgb = np.stack([v, np.roll(v, 1), np.roll(v, 2)], -1).reshape(3, -1, 3)
+    m = color._lab_matrix()
+    ref = np.empty(rgb.shape, np.float32)
+    color._lab_kernel(rgb, m, color._LAB_EPSILON, color._LAB_KAPPA, ref)
+    out = rgb_to_lab(rgb)
+    assert np.array_equal(np.isnan(out), np.isnan(ref))
+    assert np.array_equal(np.isposinf(out), np.isposinf(ref))
+    assert np.array_equal(np.isneginf(out), np.isneginf(ref))
+    fin = np.isfinite(ref)
+    assert np.all(np.abs(out[fin] - ref[fin]) <= 1e-6 * np.maximum(1.0, np.abs(ref[fin])))

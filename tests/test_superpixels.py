@@ -448,7 +448,49 @@ def test_slic_connectivity_from_prefix_sums_matches_public_helper():
     got = raw.copy()
     _common._enforce_connectivity_kernel(got, min_size, pref, got, True)
     assert np.array_equal(got, expected)
-    assert np.array_equal(slic_mod.slic(img, n_segments=150), expected)
+    # slic() runs the in-place variant, which numbers the same segments differently
+    assert same_partition(slic_mod.slic(img, n_segments=150), expected)
+
+
+def same_partition(a, b):
+    """True if the label maps ``a`` and ``b`` cut the image into the same segments."""
+    pairs = np.unique(np.stack([a.ravel().astype(np.int64), b.ravel().astype(np.int64)]),
+                      axis=1)
+    return pairs.shape[1] == np.unique(a).size == np.unique(b).size
+
+
+def test_connectivity_in_place_matches_enforce_connectivity():
+    # the in-place step of slic() / seeds() must make the segments of the public helper,
+    # keep the label of the raster-first piece of every input label, and leave 0..n-1
+    from depthkey.superpixels._common import connectivity_in_place
+
+    rng = np.random.default_rng(11)
+    for t in range(80):
+        h, w = (int(v) for v in rng.integers(1, 40, 2))
+        if t % 2:
+            labels = rng.integers(0, int(rng.integers(1, 8)), (h, w)).astype(np.int32)
+        else:  # blocky maps with a few holes in the label range
+            labels = np.kron(rng.integers(0, 30, (h // 4 + 1, w // 4 + 1)),
+                             np.ones((4, 4), int))[:h, :w].astype(np.int32)
+        min_size = int(rng.integers(0, 8))
+        feat = rng.random((h, w, 3)).astype(np.float32) if t % 3 else None
+        expected = enforce_connectivity(labels, min_size=min_size, image=feat)
+        got = labels.copy()
+        n = connectivity_in_place(got, min_size, np.empty((h, w, 0), np.float32)
+                                  if feat is None else feat)
+        assert same_partition(got, expected)
+        assert n == expected.max() + 1
+        assert_valid_labels(got, labels.shape)
+    # a map that is already connected and dense is left untouched
+    labels = np.repeat(np.arange(6, dtype=np.int32), 5).reshape(6, 5)  # one per row
+    got = labels.copy()
+    assert connectivity_in_place(got, 2, np.empty((6, 5, 0), np.float32)) == 6
+    assert np.array_equal(got, labels)
+    # a split label: the raster-first piece keeps it, the other piece gets a new id
+    labels = np.array([[0, 1, 0], [0, 1, 0]], np.int32)
+    got = labels.copy()
+    assert connectivity_in_place(got, 0, np.empty((2, 3, 0), np.float32)) == 3
+    assert np.array_equal(got, [[0, 1, 2], [0, 1, 2]])
 
 
 def test_relabel_sequential():
@@ -465,3 +507,66 @@ def test_image_to_lab_matches_colour_science():
     rgb = np.random.default_rng(2).random((4, 5, 3)).astype(np.float32) * 1.5
     ref = colour.XYZ_to_Lab(colour.RGB_to_XYZ(rgb.astype(np.float64), "ITU-R BT.709"))
     np.testing.assert_allclose(image_to_lab(rgb), ref, atol=2e-3)
+
+
+@pytest.mark.parametrize("method", OURS)
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_lab_argument(method, value):
+    # slic() and seeds() check a given L*a*b* image inside their own passes (prefix sums,
+    # OpenCV input conversion): it must still be a clear error
+    img = textured()
+    lab = image_to_lab(img)
+    lab[9, 4, 2] = value
+    with pytest.raises(ParameterError, match="lab.*finite"):
+        segment(img, method=method, n_segments=10, lab=lab)
+    with pytest.raises(ParameterError, match="lab"):
+        segment(img, method=method, n_segments=10, lab=np.zeros(img.shape, np.int32))
+
+
+def test_seeds_post_step_keeps_opencv_segments():
+    # the in-place post-step must give the segments of enforce_connectivity on OpenCV's
+    # raw labels (fragments below min_size merged by longest shared boundary)
+    from depthkey.superpixels import seeds as seeds_mod
+
+    img = textured(96, 128, seed=4)
+    h, w = img.shape[:2]
+    lab = image_to_lab(img)
+    levels, request = seeds_mod._choose_levels(60, w, h, None)
+    unit, n_bad = seeds_mod._lab_to_unit(lab)
+    assert n_bad == 0 and unit.min() >= 0.0 and unit.max() <= 1.0
+    raw = seeds_mod._opencv_seeds(unit, request, num_levels=levels, prior=2,
+                                  histogram_bins=5, iterations=4, double_step=False)
+    min_size = int(0.05 * h * w / (raw.max() + 1))
+    expected = enforce_connectivity(raw, min_size=min_size)
+    got = seeds_mod.seeds(img, n_segments=60, lab=lab)
+    assert same_partition(got, expected)
+    assert_valid_labels(got, (h, w))
+
+
+def test_enforce_connectivity_tall_images_cut_into_bands():
+    # the union-find works on bands of rows in parallel (>= 128 rows): components that
+    # cross the seams must come out whole, numbered as a flood fill numbers them
+    rng = np.random.default_rng(12)
+    for h, w in ((300, 23), (517, 9)):
+        labels = np.kron(rng.integers(0, 3, (h // 3 + 1, w // 3 + 1)),
+                         np.ones((3, 3), int))[:h, :w]
+        labels[:, w // 2] = 7  # a column crossing every seam: one component
+        out = enforce_connectivity(labels, min_size=0)
+        assert np.array_equal(out, bfs_reference(labels, 0))
+
+
+def test_seeds_tiles_run_bands_in_parallel():
+    # tiles=2: SEEDS on the two halves at once; labels stay valid, none crosses the seam,
+    # each half gets its share of the superpixels; tiles=1 is the whole frame
+    img = textured(256, 192, seed=5)
+    one = segment(img, method="seeds", n_segments=400, tiles=1)
+    two = segment(img, method="seeds", n_segments=400, tiles=2)
+    assert_valid_labels(one, (256, 192))
+    assert_valid_labels(two, (256, 192))
+    assert not set(np.unique(two[127])) & set(np.unique(two[128]))
+    assert set(np.unique(one[127])) & set(np.unique(one[128]))  # one band: superpixels cross row 128
+    top, bottom = len(np.unique(two[:128])), len(np.unique(two[128:]))
+    assert abs(top - bottom) <= 0.2 * max(top, bottom)
+    assert abs((two.max() + 1) - (one.max() + 1)) <= 0.25 * (one.max() + 1)
+    with pytest.raises(ParameterError, match="tiles"):
+        segment(img, method="seeds", n_segments=400, tiles=0)

@@ -6,11 +6,13 @@ assumes [0, 1], and a negative value would index outside the histogram): L* / 10
 (a*, b* + 128) / 256, clipped, the same fixed mapping as OpenCV's own 8-bit L*a*b*. The
 number of superpixels asked of OpenCV is chosen so that the grid OpenCV derives from it
 (``SuperpixelSEEDSImpl::initialize``) has about ``n_segments`` cells. The labels are then
-passed through :func:`~depthkey.superpixels._common.enforce_connectivity`: SEEDS keeps
-its superpixels connected during the block and pixel updates, but its final border-pixel
-pass does not check connectivity, so an occasional stray fragment is split off and,
-when small, merged into its neighbour. Validation, the [0, 1] conversion and this
-post-step add some 15-25 ms at 1080p to OpenCV's 220-400 ms (5-8 %).
+passed, in place, through :func:`~depthkey.superpixels._common.connectivity_in_place`
+(the step of ``enforce_connectivity``): SEEDS keeps its superpixels connected during the
+block and pixel updates, but its final border-pixel pass does not check connectivity,
+so an occasional stray fragment is split off and, when small, merged into its
+neighbour; only the runs of those fragments are rewritten. The [0, 1] conversion runs
+in parallel and checks ``lab`` for NaN/inf on the way; with validation and the
+post-step it adds some 5-10 ms at 1080p to OpenCV's 200-400 ms (1-3 %).
 
 OpenCV crashes (SIGSEGV) when an image is so small that its block hierarchy collapses
 to a single level; such requests raise ParameterError instead.
@@ -26,8 +28,10 @@ import numpy as np
 
 from depthkey.errors import MissingDependencyError, ParameterError
 from depthkey.superpixels._common import (
-    enforce_connectivity,
+    connectivity_in_place,
     image_to_lab,
+    label_range,
+    relabel_sequential,
     validate_image,
     validate_int,
     validate_n_segments,
@@ -40,24 +44,39 @@ _MAX_HISTOGRAM_BYTES = 2 << 30  # refuse parameter sets whose histograms exceed 
 
 
 def _lab_to_unit(lab):
-    """L*a*b* -> float32 [0, 1]^3: L*/100, (a* + 128)/256, (b* + 128)/256, clipped.
-    (Allocated by NumPy, whose large allocations use huge pages.)"""
-    out = np.empty(lab.shape, dtype=np.float32)
-    _lab_to_unit_kernel(lab, out)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _lab_to_unit_kernel(lab, out):
+    """L*a*b* -> float32 [0, 1]^3: L*/100, (a* + 128)/256, (b* + 128)/256, clipped
+    (parallel over rows). Returns ``(unit, n_bad)``, ``n_bad`` the number of NaN/inf
+    values found in ``lab`` on the way (the finiteness check of ``lab``, fused)."""
     h, w, _ = lab.shape
-    for y in range(h):
+    out = np.empty(lab.shape, dtype=np.float32)
+    bad = np.empty(h, dtype=np.int64)
+    _lab_to_unit_kernel(lab, out, bad)
+    return out, int(bad.sum())
+
+
+@numba.njit(cache=True, parallel=True, fastmath={"reassoc"})
+def _lab_to_unit_kernel(lab, out, bad):
+    h, w, _ = lab.shape
+    for y in numba.prange(h):
+        row = lab[y]
+        acc = np.float32(0.0)  # x * 0 is 0 for finite x, NaN for NaN / inf
         for x in range(w):
-            v0 = lab[y, x, 0] * np.float32(0.01)
-            v1 = (lab[y, x, 1] + np.float32(128.0)) * np.float32(1.0 / 256.0)
-            v2 = (lab[y, x, 2] + np.float32(128.0)) * np.float32(1.0 / 256.0)
+            v0 = row[x, 0]
+            v1 = row[x, 1]
+            v2 = row[x, 2]
+            acc += (v0 + v1 + v2) * np.float32(0.0)
+            v0 = v0 * np.float32(0.01)
+            v1 = (v1 + np.float32(128.0)) * np.float32(1.0 / 256.0)
+            v2 = (v2 + np.float32(128.0)) * np.float32(1.0 / 256.0)
             out[y, x, 0] = min(max(v0, np.float32(0.0)), np.float32(1.0))
             out[y, x, 1] = min(max(v1, np.float32(0.0)), np.float32(1.0))
             out[y, x, 2] = min(max(v2, np.float32(0.0)), np.float32(1.0))
+        n = 0
+        if acc != 0.0:  # NaN: count the culprits (rare, error path)
+            for x in range(w):
+                for c in range(3):
+                    n += not np.isfinite(row[x, c])
+        bad[y] = n
 
 
 def _opencv_grid(n: int, w: int, h: int, num_levels: int):
@@ -170,7 +189,7 @@ def _opencv_seeds(unit, request, *, num_levels, prior, histogram_bins, iteration
 def seeds(image, *, n_segments: int = 2000, compactness=None, num_levels=None,
           prior: int = 2, histogram_bins: int = 5, iterations: int = 4,
           double_step: bool = False, min_size_factor: float = 0.05, seed: int = 0,
-          lab=None) -> np.ndarray:
+          lab=None, tiles=None) -> np.ndarray:
     """SEEDS superpixels of a scene-linear RGB image (OpenCV ximgproc).
 
     Parameters
@@ -258,6 +277,10 @@ def seeds(image, *, n_segments: int = 2000, compactness=None, num_levels=None,
             f"{where}: min_size_factor must be a number in [0, 1], got {min_size_factor!r}"
         )
     validate_int(seed, "seed", where)
+    if tiles is None:
+        tiles = min(numba.get_num_threads(), 4) if (h >= 256 and n_segments >= 400) else 1
+    tiles = validate_int(tiles, "tiles", where, minimum=1)
+    tiles = min(tiles, max(1, h // 64))  # bands of at least 64 rows
     if lab is None:
         lab_img = image_to_lab(img)
     else:
@@ -266,15 +289,52 @@ def seeds(image, *, n_segments: int = 2000, compactness=None, num_levels=None,
             raise ParameterError(
                 f"{where}: lab must have the image's shape {img.shape}, got {lab_img.shape}"
             )
-        lab_img = validate_image(lab_img, f"{where} (lab)")
+        if not np.issubdtype(lab_img.dtype, np.floating):
+            raise ParameterError(
+                f"{where} (lab): image must be a floating-point (scene-linear float32) "
+                f"array, got dtype {lab_img.dtype}"
+            )
+        lab_img = np.ascontiguousarray(lab_img, dtype=np.float32)
 
-    num_levels, request = _choose_levels(n_segments, w, h, num_levels)
-    _check_memory(request, w, h, num_levels, histogram_bins)
-    raw = _opencv_seeds(_lab_to_unit(lab_img), request, num_levels=num_levels, prior=prior,
-                        histogram_bins=histogram_bins, iterations=iterations,
-                        double_step=bool(double_step))
-    raw = np.asarray(raw)
-    n_raw = max(int(raw.max()) + 1, 1)
-    own = raw.dtype == np.int32 and raw.flags.c_contiguous and raw.flags.writeable
-    return enforce_connectivity(raw, min_size=int(float(min_size_factor) * h * w / n_raw),
-                                out=raw if own else None)
+    unit, n_bad = _lab_to_unit(lab_img)  # (finiteness of lab checked on the way)
+    if n_bad:
+        raise ParameterError(f"{where} (lab): image must be finite, found {n_bad} NaN/inf "
+                             f"values")
+    cuts = [round(k * h / tiles) for k in range(tiles + 1)]
+    jobs = []
+    for y0, y1 in zip(cuts[:-1], cuts[1:]):
+        n_band = max(1, round(n_segments * (y1 - y0) / h))
+        levels, request = _choose_levels(n_band, w, y1 - y0, num_levels)
+        _check_memory(request, w, y1 - y0, levels, histogram_bins)
+        jobs.append((y0, y1, levels, request))
+
+    def run(job):
+        y0, y1, levels, request = job
+        return _opencv_seeds(np.ascontiguousarray(unit[y0:y1]), request, num_levels=levels, prior=prior,
+                             histogram_bins=histogram_bins, iterations=iterations,
+                             double_step=bool(double_step))
+
+    if len(jobs) == 1:
+        raw = np.asarray(run(jobs[0]))
+        if not (raw.dtype == np.int32 and raw.flags.c_contiguous and raw.flags.writeable):
+            raw = np.array(raw, dtype=np.int32, order="C")
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(len(jobs)) as pool:
+            bands = list(pool.map(run, jobs))
+        raw = np.empty((h, w), np.int32)
+        offset = 0
+        for (y0, y1, _, _), band in zip(jobs, bands):
+            np.add(band, offset, out=raw[y0:y1])
+            offset += int(band.max()) + 1
+    lo, hi = label_range(raw)
+    if lo < 0:  # not seen from OpenCV; keep the post-step's precondition anyway
+        raw = relabel_sequential(raw)
+        hi -= lo
+    # connectivity post-step, in place: SEEDS' labels are almost all connected, so it
+    # only rewrites the few runs of split-off fragments (no repaint of the whole map)
+    n_raw = max(hi + 1, 1)
+    connectivity_in_place(raw, int(float(min_size_factor) * h * w / n_raw),
+                          np.empty((h, w, 0), np.float32))
+    return raw

@@ -18,17 +18,23 @@ neighbourhood. Each k-means iteration is one parallel pass over the grid-cell ro
    buffer, which is reduced in a fixed order, so the result does not depend on the
    number of threads.
 
+The colour part of the distance is evaluated expanded (``-2 p.c + |c|^2``, the pixel's
+own ``|p|^2`` dropped as it is common to all seeds), three multiply-adds per seed.
+
 The iteration count is always ``max_num_iter`` (no early stop), as in scikit-image. The
 connectivity step follows: one-pixel fragments are handed to the neighbouring cluster
-nearest in Eq. 5 distance during the last pass, then the kernel of
-:func:`~depthkey.superpixels._common.enforce_connectivity` (fed the prefix sums) splits
-every label into 4-connected components and merges those smaller than
-``min_size_factor * N / K`` into the most similar neighbouring segment.
+nearest in Eq. 5 distance during the last pass, then
+:func:`~depthkey.superpixels._common.connectivity_in_place` (the step of
+``enforce_connectivity``, fed the prefix sums) splits every label into 4-connected
+components and merges those smaller than ``min_size_factor * N / K`` into the most
+similar neighbouring segment, rewriting only the runs whose label changes. The work
+arrays (planes, prefix sums) are kept per thread between calls of the same image size.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 
 import numba
 import numpy as np
@@ -36,7 +42,8 @@ from numba import prange
 
 from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
-    _enforce_connectivity_kernel,
+    _all_finite,
+    connectivity_in_place,
     image_to_lab,
     validate_image,
     validate_int,
@@ -115,14 +122,14 @@ def _grad_at(lp, ap, bp, y, x):
     return g
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, parallel=True)
 def _init_seeds(lp, ap, bp, rows, cols):
     """Seeds at the grid-cell centres, moved to the lowest gradient of their 3x3."""
     h, w = lp.shape
     ny = rows.shape[0] - 1
     nx = cols.shape[0] - 1
     cen = np.empty((ny * nx, 5), dtype=np.float32)  # L*, a*, b*, y, x
-    for i in range(ny):
+    for i in prange(ny):
         cy = (rows[i] + rows[i + 1] - 1) // 2
         for j in range(nx):
             cx = (cols[j] + cols[j + 1] - 1) // 2
@@ -151,7 +158,13 @@ def _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi_pad, masked, sw,
                  sc, lc, ac, bc, xc, ec):
     """Assignment step for pixels ``lo..hi-1`` of one row against three seeds (Eq. 5,
     squared: d = w dy^2 + (sqrt(w) x - sqrt(w) cx)^2 + dL^2 + da^2 + db^2, with
-    ``xf = sqrt(w) x`` and ``sw = sqrt(w)``); the loop runs to ``hi_pad``, pixels past
+    ``xf = sqrt(w) x`` and ``sw = sqrt(w)``). The colour term is expanded,
+    ``|p - c|^2 = |p|^2 - 2 p.c + |c|^2``, and the pixel's own ``|p|^2``, the same for
+    every seed, dropped: each seed costs three multiply-adds for colour (``la, aa, ba``
+    are ``-2 c``, ``ea`` holds ``w dy^2 + |c|^2``) instead of three subtractions and three
+    multiply-adds; ``bd`` then holds ``d - |p|^2``. (In float32 that moves a distance by
+    ~1e-3 for L*a*b* magnitudes ~100, far below any real difference between two seeds.)
+    The loop runs to ``hi_pad``, pixels past
     ``hi`` are masked out when ``masked`` (compared in ``xf`` units: no int-to-float
     conversion in the loop). The unsigned index has no wrap-around check, so LLVM
     vectorises the loop."""
@@ -162,21 +175,12 @@ def _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi_pad, masked, sw,
         pa_ = ar[x]
         pb_ = br[x]
         px = xf[x]
-        u = pl_ - la
-        v = pa_ - aa
-        q = pb_ - ba
         r = px - xa
-        d1 = ea + u * u + v * v + q * q + r * r
-        u = pl_ - lb
-        v = pa_ - ab
-        q = pb_ - bb
+        d1 = ea + pl_ * la + pa_ * aa + pb_ * ba + r * r
         r = px - xb
-        d2 = eb + u * u + v * v + q * q + r * r
-        u = pl_ - lc
-        v = pa_ - ac
-        q = pb_ - bc
+        d2 = eb + pl_ * lb + pa_ * ab + pb_ * bb + r * r
         r = px - xc
-        d3 = ec + u * u + v * v + q * q + r * r
+        d3 = ec + pl_ * lc + pa_ * ac + pb_ * bc + r * r
         best = bd[x]
         lab = bs[x]
         if masked:
@@ -217,6 +221,10 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
     nx = cols.shape[0] - 1
     wgt = np.float32(weight)
     sw = np.float32(np.sqrt(weight))  # xf holds sqrt(weight) * x
+    m2 = np.float32(-2.0)
+    cn = np.empty(cen.shape[0], dtype=np.float32)  # |c|^2 of every seed's colour
+    for k in range(cen.shape[0]):
+        cn[k] = cen[k, 0] * cen[k, 0] + cen[k, 1] * cen[k, 1] + cen[k, 2] * cen[k, 2]
     for ci in prange(ny):
         acc = part[ci]
         acc[:] = 0.0
@@ -245,24 +253,24 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
                 pad = 0
                 if hi - lo < 64:
                     pad = min(w, hi + (lo - hi) % 8) - hi
-                la = cen[sa, 0]
-                aa = cen[sa, 1]
-                ba = cen[sa, 2]
+                la = m2 * cen[sa, 0]
+                aa = m2 * cen[sa, 1]
+                ba = m2 * cen[sa, 2]
                 xa = sw * cen[sa, 4]
                 t = fy - cen[sa, 3]
-                ea = wgt * t * t
-                lb = cen[sb, 0]
-                ab = cen[sb, 1]
-                bb = cen[sb, 2]
+                ea = wgt * t * t + cn[sa]
+                lb = m2 * cen[sb, 0]
+                ab = m2 * cen[sb, 1]
+                bb = m2 * cen[sb, 2]
                 xb = sw * cen[sb, 4]
                 t = fy - cen[sb, 3]
-                eb = wgt * t * t
-                lc = cen[sc, 0]
-                ac = cen[sc, 1]
-                bc = cen[sc, 2]
+                eb = wgt * t * t + cn[sb]
+                lc = m2 * cen[sc, 0]
+                ac = m2 * cen[sc, 1]
+                bc = m2 * cen[sc, 2]
                 xc = sw * cen[sc, 4]
                 t = fy - cen[sc, 3]
-                ec = wgt * t * t
+                ec = wgt * t * t + cn[sc]
                 if pad > 0:  # two copies of the loop: the unpadded one has no mask
                     _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi + pad, True, sw,
                                  sa, la, aa, ba, xa, ea, sb, lb, ab, bb, xb, eb,
@@ -352,8 +360,14 @@ def _slic_kernel(lab, ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
     """SLIC on an L*a*b* image into ``labels``; ``lp, ap, bp, pref`` are work arrays
     (allocated by the caller with NumPy, whose large allocations use huge pages:
     page-faulting 50 MB of fresh 4 kB pages costs more than a k-means iteration)."""
-    h, w, _ = lab.shape
     _planes(lab, lp, ap, bp, pref)
+    _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, pref, labels)
+
+
+@numba.njit(cache=True)
+def _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
+    """:func:`_slic_kernel` after :func:`_planes`."""
+    h, w = lp.shape
     rows = _cell_bounds(h, ny)
     cols = _cell_bounds(w, nx)
     xf = (np.sqrt(weight) * np.arange(w)).astype(np.float32)
@@ -365,6 +379,22 @@ def _slic_kernel(lab, ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
                            not last, last)
         if not last:
             _update_centres(cen, part)
+
+
+_WORK = threading.local()
+
+
+def _work_arrays(h, w):
+    """The L*, a*, b* planes and prefix sums (``_slic_kernel``'s work arrays, ~50 MB at
+    1920x1080), kept per thread for the last image size: every element is overwritten
+    before it is read, and fresh memory would cost the kernel's page faults and zeroing
+    of 50 MB on every call (~6 ms at 1080p, a tenth of a SLIC run)."""
+    arrays = getattr(_WORK, "arrays", None)
+    if arrays is None or arrays[0].shape != (h, w):
+        arrays = (np.empty((h, w), np.float32), np.empty((h, w), np.float32),
+                  np.empty((h, w), np.float32), np.empty((h, w + 1, 3), np.float32))
+        _WORK.arrays = arrays
+    return arrays
 
 
 def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
@@ -420,9 +450,10 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     ``skimage.segmentation.slic`` rescales its input to [0, 1] first, so on the same
     L*a*b* image (``convert2lab=False``) its ``compactness`` equals ``m / (lab.max() -
     lab.min())``. At 1920x1080 with the same ``n_segments`` and ``max_num_iter``, this
-    implementation measured ~30x (2,000 superpixels) and ~20x (14,000) faster than
-    scikit-image's on two free cores, ~16x / ~11x on one, with boundary recall at least
-    as high (``benchmarks/bench_superpixels_speed.py``).
+    implementation measured ~20x (2,000 superpixels) and ~15x (14,000) faster than
+    scikit-image's on one core (82 / 111 ms), with boundary recall at least as high;
+    two cores run the parallel passes (all but union-find and the merging of the
+    connectivity step, ~8 ms) on both (``benchmarks/bench_superpixels_speed.py``).
 
     ============  ==================================================================
     **Domain**    ``image``: scene-linear Rec.709, any finite float (values above 1
@@ -460,7 +491,13 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
             raise ParameterError(
                 f"{where}: lab must have the image's shape {img.shape}, got {lab_img.shape}"
             )
-        lab_img = validate_image(lab_img, f"{where} (lab)")
+        if not np.issubdtype(lab_img.dtype, np.floating):
+            raise ParameterError(
+                f"{where} (lab): image must be a floating-point (scene-linear float32) "
+                f"array, got dtype {lab_img.dtype}"
+            )
+        # finiteness: checked on the prefix sums, below
+        lab_img = np.ascontiguousarray(lab_img, dtype=np.float32)
 
     ny, nx = _grid(h, w, n_segments)
     k = ny * nx
@@ -468,13 +505,15 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     # dynamic scheduling, one cell row per chunk: a thread that the OS preempts (on a
     # shared machine) then holds up the end of a pass by one cell row, not half the image
     labels = np.empty((h, w), dtype=np.int32)
-    pref = np.empty((h, w + 1, 3), np.float32)
+    lp, ap, bp, pref = _work_arrays(h, w)
     with numba.parallel_chunksize(1):
-        _slic_kernel(lab_img, ny, nx, (m / step) ** 2, max_num_iter,
-                     np.empty((h, w), np.float32), np.empty((h, w), np.float32),
-                     np.empty((h, w), np.float32), pref, labels)
+        _planes(lab_img, lp, ap, bp, pref)
+        if lab is not None and not _all_finite(np.ascontiguousarray(pref[:, w]).reshape(-1)):
+            # a NaN / inf in a row makes the row's sum non-finite (so does an overflow
+            # of absurd finite values): the exact check and its message
+            validate_image(lab_img, f"{where} (lab)")
+        _slic_iterate(ny, nx, (m / step) ** 2, max_num_iter, lp, ap, bp, pref, labels)
     # connectivity step (_common.enforce_connectivity, fed SLIC's prefix sums so that a
     # fragment's mean colour costs O(1) per run); painted in place
-    _enforce_connectivity_kernel(labels, int(float(min_size_factor) * h * w / k), pref,
-                                 labels, True)
+    connectivity_in_place(labels, int(float(min_size_factor) * h * w / k), pref, True)
     return labels
