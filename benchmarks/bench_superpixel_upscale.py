@@ -32,6 +32,7 @@ Writes ``benchmarks/results/superpixel_upscale.md`` and ``superpixel_upscale.png
 Usage::
 
     .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 5] [--seeds 11 12] [--quick]
+    .venv/bin/python benchmarks/bench_superpixel_upscale.py --speed-only [--repeat 5] [--out DIR]
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ if str(REPO) not in sys.path:
 from depthkey import bench  # noqa: E402
 from depthkey.metrics import flying_pixel_rate  # noqa: E402
 from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
-from depthkey.upscale.superpixel import PAPER  # noqa: E402
+from depthkey.upscale.superpixel import PAPER, PREVIEW  # noqa: E402
 
 VARIANTS = {
     "paper": dict(PAPER),
@@ -196,8 +197,8 @@ def speed(rgb, grid, repeat):
         "L*a*b* (fast_lab, full res)": lambda: fast_lab(rgb),
         "SLIC full res, 10 iterations (lab given)": lambda: segment(rgb, n_segments=n, lab=lab),
         "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels),
-        "L*a*b* half res (preview)": lambda: fast_lab(rgb, scale=2),
-        "SLIC half res, 3 iterations (preview)": lambda: _slic_half(rgb, n),
+        f"L*a*b* 1/{PREVIEW['scale']} res (preview)": lambda: fast_lab(rgb, scale=PREVIEW["scale"]),
+        f"SLIC 1/{PREVIEW['scale']} res, {PREVIEW['iterations']} iteration(s) (preview)": lambda: _slic_half(rgb, n),
     }
     for fn in list(cases.values()) + list(stages.values()):
         fn()  # warm-up: numba compilation, caches
@@ -213,8 +214,8 @@ def _slic_half(rgb, n):
     from depthkey.superpixels import segment
     from depthkey.upscale.superpixel import fast_lab
 
-    small, lab = fast_lab(rgb, scale=2)
-    return segment(small, n_segments=n, lab=lab, max_num_iter=3)
+    small, lab = fast_lab(rgb, scale=PREVIEW["scale"])
+    return segment(small, n_segments=n, lab=lab, max_num_iter=PREVIEW["iterations"])
 
 
 MEMORY_CHILD = r"""
@@ -303,6 +304,70 @@ def plot(path, rows, names, comparisons, variants, times, ref_key):
     plt.close(fig)
 
 
+def speed_table(times, ref_key, repeat):
+    """The speed section's lines (shared by the full report and ``--speed-only``)."""
+    ref_t = min(times[ref_key])
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    md = [
+        f"Interleaved rounds ({repeat}), best and median per case; ratios to the reference of the same run.",
+        "",
+        "| case | best ms | median ms | speed-up (best) | speed-up (median) |",
+        "|---|---|---|---|---|",
+    ]
+    for k, v in times.items():
+        b, m = 1000 * min(v), 1000 * float(np.median(v))
+        md.append(f"| {k} | {b:.1f} | {m:.1f} | {ref_t * 1000 / b:.1f}x | {med[ref_key] * 1000 / m:.1f}x |")
+    return md
+
+
+def speed_only(args, t_start) -> int:
+    """``--speed-only``: the speed and memory bars on the sample plate, no quality scenes."""
+    from depthkey.bench import load_sample
+
+    sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
+    log("speed")
+    times = speed(sample.rgb, sample.grid, args.repeat)
+    ref_key = "reference (skimage SLIC + numpy mode)"
+    log("memory")
+    mem_full = memory(sample.rgb, sample.grid, {})
+    mem_prev = memory(sample.rgb, sample.grid, {"preview": True})
+    ref_t = min(times[ref_key])
+    full_t = min(times["ours, full (default)"])
+    prev_t = min(times["ours, preview (preview=True)"])
+    med = {k: float(np.median(v)) for k, v in times.items()}
+
+    def ok(cond):
+        return "**met**" if cond else "**not met**"
+
+    md = [
+        "# Superpixel ML upscaler (issue 5): speed only",
+        "",
+        f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()}, {os.cpu_count()} cores (shared), "
+        f"{time.time() - t_start:.0f} s in all, by `benchmarks/bench_superpixel_upscale.py --speed-only` "
+        f"(PREVIEW = {PREVIEW}).",
+        "",
+        "| bar | measured | |",
+        "|---|---|---|",
+        f"| full upscale >= 15x faster than the reference | {1000 * full_t:.0f} ms vs {1000 * ref_t:.0f} ms: "
+        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {ok(ref_t / full_t >= 15)} |",
+        f"| preview >= 50x faster | {1000 * prev_t:.0f} ms: {ref_t / prev_t:.1f}x (medians "
+        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {ok(ref_t / prev_t >= 50)} |",
+        f"| peak memory < 1 GB per frame | peak RSS {mem_full[1]:.0f} MB full, {mem_prev[1]:.0f} MB preview "
+        f"({mem_full[1] - mem_full[0]:.0f} / {mem_prev[1] - mem_prev[0]:.0f} MB added by the upscale) | "
+        f"{ok(max(mem_full[1], mem_prev[1]) < 1024)} |",
+        "",
+        "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
+        "",
+    ] + speed_table(times, ref_key, args.repeat) + [""]
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "superpixel_upscale_speed.md")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(md) + "\n")
+    log(f"wrote {path}")
+    print("\n".join(md))
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
@@ -311,8 +376,12 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--seeds", type=int, nargs="*", default=[])
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no comparison methods but bicubic/gf2/fbs")
+    p.add_argument("--speed-only", action="store_true",
+                   help="only the speed and memory part; writes superpixel_upscale_speed.md to --out")
     args = p.parse_args(argv)
     t_start = time.time()
+    if args.speed_only:
+        return speed_only(args, t_start)
 
     scenes = bench.load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
     primary = [s for s in scenes if "-noisy-" not in s.name]
@@ -420,14 +489,8 @@ def main(argv=None) -> int:
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",
-        f"Interleaved rounds ({args.repeat}), best and median per case; ratios to the reference of the same run.",
-        "",
-        "| case | best ms | median ms | speed-up (best) | speed-up (median) |",
-        "|---|---|---|---|---|",
     ]
-    for k, v in times.items():
-        b, m = 1000 * min(v), 1000 * float(np.median(v))
-        md.append(f"| {k} | {b:.1f} | {m:.1f} | {ref_t * 1000 / b:.1f}x | {med[ref_key] * 1000 / m:.1f}x |")
+    md += speed_table(times, ref_key, args.repeat)
     md += [
         "",
         "The reference is a plain implementation of the paper: `skimage.segmentation.slic(rgb, n_segments=14400, "

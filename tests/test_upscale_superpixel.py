@@ -262,3 +262,73 @@ def test_given_labels_and_bins_validation():
     ):
         with pytest.raises(ParameterError):
             upscale(rgb, tof, method="superpixel", **bad)
+
+
+def _random_labels(rng, H=37, W=53, n=40):
+    """A random label map of n blob-like regions (nearest of n random centres), labels 0..n-1."""
+    cy, cx = rng.random(n) * H, rng.random(n) * W
+    yy, xx = np.mgrid[:H, :W] + 0.5
+    d = (yy[..., None] - cy) ** 2 + (xx[..., None] - cx) ** 2
+    lab = np.argmin(d, axis=-1)
+    return np.unique(lab, return_inverse=True)[1].reshape(H, W).astype(np.int32)
+
+
+def test_raster_stats_match_brute_force():
+    from depthkey.upscale.superpixel import _raster_stats
+
+    rng = np.random.default_rng(3)
+    labels = _random_labels(rng)
+    H, W = labels.shape
+    n = int(labels.max()) + 1
+    lab_img = rng.random((H, W, 3)).astype(np.float32)
+    count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
+        labels, n, lab_img, np.arange(W), np.arange(H), True, True, 32, 2)
+    yy, xx = np.mgrid[:H, :W]
+    pairs = set()
+    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1], labels[1:])):
+        m = a != b
+        pairs |= set(zip(a[m].tolist(), b[m].tolist())) | set(zip(b[m].tolist(), a[m].tolist()))
+    for k in range(n):
+        m = labels == k
+        assert count[k] == m.sum()
+        np.testing.assert_allclose(cen[k], [xx[m].mean() + 0.5, yy[m].mean() + 0.5])
+        assert tuple(pbox[k]) == (yy[m].min(), yy[m].max(), xx[m].min(), xx[m].max())
+        np.testing.assert_allclose(mlab[k], lab_img[m].mean(axis=0), rtol=1e-6)
+        assert set(nb[k, : n_nb[k]].tolist()) == {b for a, b in pairs if a == k}
+    # the runs cover every row exactly, in order
+    run_x0, run_lab, row_beg, row_end = runs
+    for y in range(H):
+        xs = run_x0[row_beg[y]:row_end[y]].tolist() + [W]
+        for r, x0 in enumerate(xs[:-1]):
+            assert (labels[y, x0:xs[r + 1]] == run_lab[row_beg[y] + r]).all()
+            assert x0 == 0 or labels[y, x0 - 1] != labels[y, x0]
+
+
+def test_ensemble_tent_weights_sum_to_pixel_counts():
+    # every pixel's tent weights sum to one (clamped at the border), so with all samples valid a
+    # superpixel's ensemble weighs its pixel count; footprint weights count its pixels exactly
+    from depthkey.upscale.superpixel import _ensembles, _raster_stats
+
+    rng = np.random.default_rng(4)
+    H, W, h, w = 48, 64, 6, 8
+    labels = _random_labels(rng, H, W, 30)
+    n = int(labels.max()) + 1
+    count, _, pbox, _, _, _, runs = _raster_stats(
+        labels, n, np.zeros((1, 1, 3), np.float32), np.zeros(W, np.int64), np.zeros(H, np.int64), False, False, 1, 2)
+    sxp = (np.arange(W) + 0.5) * (w / W) - 0.5
+    syp = (np.arange(H) + 0.5) * (h / H) - 0.5
+    j0, i0 = np.floor(sxp).astype(np.int64), np.floor(syp).astype(np.int64)
+    ix = np.clip(np.floor((np.arange(W) + 0.5) * (w / W)), 0, w - 1).astype(np.int64)
+    iy = np.clip(np.floor((np.arange(H) + 0.5) * (h / H)), 0, h - 1).astype(np.int64)
+    z = (1.0 + rng.random((h, w))).astype(np.float32)
+    dummy = np.zeros((1, 1), np.float32), np.zeros((1, 1), bool), np.zeros((1, 1), bool)
+    for mode in (1, 2):
+        e_start, val, wgt, ex, ey, smp, w_all, w_vote, sbox = _ensembles(
+            runs, W, count, pbox, ix, iy, j0, sxp - j0, i0, syp - i0, z, z, *dummy, mode)
+        np.testing.assert_allclose(w_all, count, rtol=1e-12)
+        np.testing.assert_allclose(w_vote, count, rtol=1e-12)
+        if mode == 1:  # each footprint entry counts the superpixel's pixels in it
+            for k in range(n):
+                for e in range(e_start[k], e_start[k + 1]):
+                    i, j = divmod(smp[e], w)
+                    assert wgt[e] == ((labels == k) & (iy[:, None] == i) & (ix[None, :] == j)).sum()

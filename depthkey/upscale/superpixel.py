@@ -68,11 +68,14 @@ tolerance is ``max(tolerance * sigma_rel * z, 2 mm)`` with ``sigma_rel`` the rel
 the ToF frame, estimated robustly (:func:`depthkey.facets.estimate_noise`).
 
 Speed (``benchmarks/bench_superpixel_upscale.py``, 1920x1080 + 160x90, 14,400 superpixels, two
-shared cores): about 130 ms per frame, of which our SLIC takes 70 ms and the L*a*b*
-conversion 11 ms; the rest is numba (parallel) and scans the full-resolution label map a few
-times. ``preview=True`` segments at half resolution with three SLIC iterations
-(:data:`PREVIEW`) and computes the superpixel statistics on that label map (one work pixel
-per 2x2 output pixels): about 50 ms per frame. The output is always at the full raster.
+shared cores): the label map is read once by :func:`_raster_stats` (count, centroid, box, mean
+colour and adjacency of every superpixel, and the runs of equal labels), and the later passes
+(the vote ensembles, the final per-pixel write) walk those runs instead of the pixels; every
+label is summed in raster order by one thread, so the results do not depend on the thread
+count. The rest is per superpixel (:func:`_estimate`) or at ToF resolution. ``preview=True``
+(:data:`PREVIEW`) segments at half resolution with one SLIC iteration, computes the superpixel
+statistics on that label map (one work pixel per 2x2 output pixels) and fits the planes to
+the superpixels' own samples only; the output is always at the full raster.
 """
 
 from __future__ import annotations
@@ -108,8 +111,11 @@ AMBIGUOUS = ("split", "off")
 #: The plain method of Hach et al. 2016 (every extension off).
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0)
 
-#: What ``preview=True`` means: segmentation at half resolution, three SLIC iterations.
-PREVIEW = dict(scale=2, iterations=3)
+#: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration, planes
+#: fitted to the superpixel's own sample box only (no ring of support samples). Mean NADEC
+#: on the benchmark's primary scenes 5 % above the full setting (13 % on the re-simulated
+#: noise seeds 11, 12); ``benchmarks/bench_superpixel_upscale.py``.
+PREVIEW = dict(scale=2, iterations=1, support=0)
 
 _OK, _BIMODAL, _NOVOTE = 0, 1, 2
 _MIN_TOL = 0.002  # metres: the smallest noise tolerance
@@ -361,87 +367,175 @@ def superpixel_modes(labels: np.ndarray, depth: np.ndarray, *, bins: int = 256, 
 # kernels of the extended method: superpixel statistics (raster order, no pixel lists)
 
 
+@njit(cache=True, inline="always")
+def _link(nb, n_nb, a, b, cap):
+    k = n_nb[a]
+    if k > 0 and nb[a, k - 1] == b:  # the pair just linked (runs along a boundary repeat it)
+        return
+    for u in range(k):
+        if nb[a, u] == b:
+            return
+    if k < cap:
+        nb[a, k] = b
+        n_nb[a] = k + 1
+
+
 @njit(cache=True, parallel=True)
-def _label_stats(labels, n, lab_img, xl, yl, use_lab, n_chunks):  # pragma: no cover - numba
-    """Pixel count, centroid (pixels, centres at +0.5), bounding box and mean L*a*b* per label.
+def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks):  # pragma: no cover - numba
+    """One pass over the label map: per label the pixel count, centroid (pixels, centres at
+    +0.5), bounding box and mean L*a*b*, and (``adj``) up to ``cap`` distinct 4-adjacent labels.
 
     Row chunks walk the runs of equal labels, accumulate privately and are reduced in a
     fixed order (thread-count independent). ``xl`` / ``yl`` map pixel columns / rows to
-    ``lab_img``.
+    ``lab_img``. The adjacency lists are in the order of discovery: per row, the horizontal
+    label changes left to right, then the vertical ones to the next row. Also returns the
+    runs ``(run_x0, run_lab, row_beg, row_end)`` for the later passes (:func:`_runs_row`).
     """
     H, W = labels.shape
     rows = (H + n_chunks - 1) // n_chunks
     acc = np.zeros((n_chunks, n, 6), np.float64)  # count, x, y, L, a, b
     box = np.empty((n_chunks, n, 4), np.int64)
+    na = n if adj else 1
+    pnb = np.empty((n_chunks, na, cap), np.int32)  # only the first pn entries are read
+    pn = np.zeros((n_chunks, na), np.int32)
+    ident = True
+    for x in range(W):
+        if xl[x] != x:
+            ident = False
+    # the last pair linked from every label, horizontally and vertically: re-linking a pair
+    # is a no-op (the lists only grow), so repeats along a boundary are skipped
+    last = np.full((n_chunks, na, 2), -1, np.int32)
+    # the runs: row y's runs are run_x0/run_lab[row_beg[y]:row_beg[y + 1]] (a chunk's rows
+    # are written into its own region, so the row ranges are given by beg and end)
+    run_x0 = np.empty(H * W + 1, np.int32)
+    run_lab = np.empty(H * W + 1, np.int32)
+    row_beg = np.empty(H, np.int64)
+    row_end = np.empty(H, np.int64)
     for c in prange(n_chunks):
+        r_i = c * rows * W
+        nbc = pnb[c]
+        nc = pn[c]
+        lc = last[c]
+        ac = acc[c]
+        bx = box[c]
+        pa = -1
+        pb = -1
         for lab in range(n):
-            box[c, lab, 0] = H
-            box[c, lab, 1] = -1
-            box[c, lab, 2] = W
-            box[c, lab, 3] = -1
+            bx[lab, 0] = H
+            bx[lab, 1] = -1
+            bx[lab, 2] = W
+            bx[lab, 3] = -1
         for y in range(c * rows, min(H, (c + 1) * rows)):
-            ly = yl[y]
+            row = labels[y]
+            lrow = lab_img[yl[y]]
+            yc = y + 0.5
+            row_beg[y] = r_i
             x = 0
             while x < W:
-                lab = labels[y, x]
+                lab = row[x]
                 x1 = x + 1
-                while x1 < W and labels[y, x1] == lab:
+                while x1 < W and row[x1] == lab:
                     x1 += 1
+                run_x0[r_i] = x
+                run_lab[r_i] = lab
+                r_i += 1
                 k = x1 - x
-                acc[c, lab, 0] += k
-                acc[c, lab, 1] += k * (x + x1) * 0.5  # sum of the pixel centres x + 0.5
-                acc[c, lab, 2] += k * (y + 0.5)
+                ac[lab, 0] += k
+                ac[lab, 1] += k * (x + x1) * 0.5  # sum of the pixel centres x + 0.5
+                ac[lab, 2] += k * yc
                 if use_lab:
                     s0 = 0.0
                     s1 = 0.0
                     s2 = 0.0
-                    for xx in range(x, x1):
-                        lx = xl[xx]
-                        s0 += lab_img[ly, lx, 0]
-                        s1 += lab_img[ly, lx, 1]
-                        s2 += lab_img[ly, lx, 2]
-                    acc[c, lab, 3] += s0
-                    acc[c, lab, 4] += s1
-                    acc[c, lab, 5] += s2
-                if y < box[c, lab, 0]:
-                    box[c, lab, 0] = y
-                box[c, lab, 1] = y
-                if x < box[c, lab, 2]:
-                    box[c, lab, 2] = x
-                if x1 - 1 > box[c, lab, 3]:
-                    box[c, lab, 3] = x1 - 1
+                    if ident:
+                        for xx in range(x, x1):
+                            s0 += lrow[xx, 0]
+                            s1 += lrow[xx, 1]
+                            s2 += lrow[xx, 2]
+                    else:
+                        for xx in range(x, x1):
+                            lx = xl[xx]
+                            s0 += lrow[lx, 0]
+                            s1 += lrow[lx, 1]
+                            s2 += lrow[lx, 2]
+                    ac[lab, 3] += s0
+                    ac[lab, 4] += s1
+                    ac[lab, 5] += s2
+                bx[lab, 0] = min(bx[lab, 0], y)
+                bx[lab, 1] = y
+                bx[lab, 2] = min(bx[lab, 2], x)
+                bx[lab, 3] = max(bx[lab, 3], x1 - 1)
+                if adj and x1 < W:
+                    b = row[x1]
+                    if lc[lab, 0] != b:
+                        lc[lab, 0] = b
+                        _link(nbc, nc, lab, b, cap)
+                        _link(nbc, nc, b, lab, cap)
                 x = x1
+            row_end[y] = r_i
+            if adj and y + 1 < H:
+                nxt = labels[y + 1]
+                for x in range(W):
+                    a = row[x]
+                    b = nxt[x]
+                    if a != b and (a != pa or b != pb):  # runs along a boundary repeat the pair
+                        if lc[a, 1] != b:
+                            lc[a, 1] = b
+                            _link(nbc, nc, a, b, cap)
+                            _link(nbc, nc, b, a, cap)
+                        pa = a
+                        pb = b
     count = np.zeros(n, np.int64)
     cen = np.zeros((n, 2), np.float64)
     mlab = np.zeros((n, 3), np.float64)
     pbox = np.empty((n, 4), np.int64)
+    nb = np.full((n, cap), -1, np.int32)
+    n_nb = np.zeros(n, np.int32)
     for lab in prange(n):
-        s = np.zeros(6, np.float64)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        s5 = 0.0
         b0, b1, b2, b3 = H, -1, W, -1
         for c in range(n_chunks):
-            for d in range(6):
-                s[d] += acc[c, lab, d]
+            s0 += acc[c, lab, 0]
+            s1 += acc[c, lab, 1]
+            s2 += acc[c, lab, 2]
+            s3 += acc[c, lab, 3]
+            s4 += acc[c, lab, 4]
+            s5 += acc[c, lab, 5]
             b0 = min(b0, box[c, lab, 0])
             b1 = max(b1, box[c, lab, 1])
             b2 = min(b2, box[c, lab, 2])
             b3 = max(b3, box[c, lab, 3])
-        k = int(s[0])
+            if adj:
+                if n_nb[lab] == 0:
+                    # into an empty list, a chunk's (distinct) list is copied as it is
+                    for u in range(pn[c, lab]):
+                        nb[lab, u] = pnb[c, lab, u]
+                    n_nb[lab] = pn[c, lab]
+                else:
+                    for u in range(pn[c, lab]):
+                        _link(nb, n_nb, lab, pnb[c, lab, u], cap)
+        k = int(s0)
         count[lab] = k
         pbox[lab, 0] = b0
         pbox[lab, 1] = b1
         pbox[lab, 2] = b2
         pbox[lab, 3] = b3
         if k > 0:
-            cen[lab, 0] = s[1] / k
-            cen[lab, 1] = s[2] / k
-            mlab[lab, 0] = s[3] / k
-            mlab[lab, 1] = s[4] / k
-            mlab[lab, 2] = s[5] / k
-    return count, cen, pbox, mlab
+            cen[lab, 0] = s1 / k
+            cen[lab, 1] = s2 / k
+            mlab[lab, 0] = s3 / k
+            mlab[lab, 1] = s4 / k
+            mlab[lab, 2] = s5 / k
+    return count, cen, pbox, mlab, nb, n_nb, (run_x0, run_lab, row_beg, row_end)
 
 
 @njit(cache=True, parallel=True)
-def _ensembles(labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote,
+def _ensembles(runs, W, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote,
                base_all, mode):  # pragma: no cover - numba
     """The vote ensemble of every superpixel, in compressed rows (see the module notes).
 
@@ -450,17 +544,29 @@ def _ensembles(labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, ba
     An entry's ``val`` is NaN where it may not vote (flying); ``w_all`` sums the weights of
     all valid entries (the confidence's denominator), ``w_vote`` of the voting ones.
 
+    The weights are accumulated in one raster pass over the runs of equal labels (two row
+    halves in parallel; a label that starts in the upper half is finished by the upper
+    half's thread, so every label is summed in raster order by one thread, as pixel by pixel);
+    the tent weights of a run are summed in registers per stretch of pixels between the same
+    two sample columns.
+
     Returns ``(e_start, val, wgt, ex, ey, smp, w_all, w_vote, sbox)``.
     """
     n = count.shape[0]
     h, w = vote.shape
+    run_x0, run_lab, row_beg, row_end = runs
+    H = row_beg.shape[0]
     sbox = np.zeros((n, 4), np.int64)
     size = np.zeros(n + 1, np.int64)
+    R = (H + 1) // 2
+    y_end0 = R  # rows the upper thread walks (the labels started above R continue below)
     for lab in range(n):
         if count[lab] == 0:
             sbox[lab, 1] = -1
             sbox[lab, 3] = -1
             continue
+        if pbox[lab, 0] < R and pbox[lab, 1] + 1 > y_end0:
+            y_end0 = pbox[lab, 1] + 1
         a, b, c, d = iy[pbox[lab, 0]], iy[pbox[lab, 1]], ix[pbox[lab, 2]], ix[pbox[lab, 3]]
         if mode == 2:
             a = max(0, min(a, i0[pbox[lab, 0]]))
@@ -481,38 +587,95 @@ def _ensembles(labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, ba
     smp = np.full(m, -1, np.int64)
     w_all = np.zeros(n, np.float64)
     w_vote = np.zeros(n, np.float64)
+    kpos = e_start[:n].copy()
+    # per column: the end of its stretch of equal sample columns (``j0`` for the tent weights,
+    # ``ix`` for the footprints)
+    seg_end = np.empty(W, np.int64)
+    col = j0 if mode == 2 else ix
+    seg_end[W - 1] = W
+    for x in range(W - 2, -1, -1):
+        seg_end[x] = x + 1 if col[x + 1] != col[x] else seg_end[x + 1]
+    for half in prange(2):
+        y_a = 0 if half == 0 else R
+        y_b = y_end0 if half == 0 else H
+        for y in range(y_a, y_b):
+            r1 = row_end[y]
+            for r in range(row_beg[y], r1):
+                lab = run_lab[r]
+                x = run_x0[r]
+                x1 = run_x0[r + 1] if r + 1 < r1 else W
+                # a label belongs to the half its first row lies in
+                if (pbox[lab, 0] < R) == (half == 0):
+                    e0 = e_start[lab]
+                    sy0 = sbox[lab, 0]
+                    sx0 = sbox[lab, 2]
+                    bw = sbox[lab, 3] - sx0 + 1
+                    if mode == 2:
+                        # tent weights factorise: per stretch of the run with the same sample
+                        # column pair, the sums of the column weights times the row weights
+                        wy1 = ty[y]
+                        ia = e0 + (min(max(i0[y], 0), h - 1) - sy0) * bw - sx0
+                        ib = e0 + (min(max(i0[y] + 1, 0), h - 1) - sy0) * bw - sx0
+                        wy0 = 1.0 - wy1
+                        xx = x
+                        while xx < x1:
+                            # a stretch of pixels between the same two sample columns: the
+                            # four sums run in registers, adding the same terms in the same
+                            # order as per pixel (bit-identical)
+                            jj = j0[xx]
+                            xe = min(seg_end[xx], x1)
+                            ja = min(max(jj, 0), w - 1)
+                            jb = min(max(jj + 1, 0), w - 1)
+                            if ja != jb and ia != ib:
+                                s00 = wgt[ia + ja]
+                                s01 = wgt[ia + jb]
+                                s10 = wgt[ib + ja]
+                                s11 = wgt[ib + jb]
+                                for q in range(xx, xe):
+                                    wx1 = tx[q]
+                                    wx0 = 1.0 - wx1
+                                    s00 += wx0 * wy0
+                                    s01 += wx1 * wy0
+                                    s10 += wx0 * wy1
+                                    s11 += wx1 * wy1
+                                wgt[ia + ja] = s00
+                                wgt[ia + jb] = s01
+                                wgt[ib + ja] = s10
+                                wgt[ib + jb] = s11
+                            else:  # clamped at the border: the targets coincide
+                                for q in range(xx, xe):
+                                    wx1 = tx[q]
+                                    wx0 = 1.0 - wx1
+                                    wgt[ia + ja] += wx0 * wy0
+                                    wgt[ia + jb] += wx1 * wy0
+                                    wgt[ib + ja] += wx0 * wy1
+                                    wgt[ib + jb] += wx1 * wy1
+                            xx = xe
+                    elif mode == 1:
+                        ii = e0 + (iy[y] - sy0) * bw - sx0
+                        xx = x
+                        while xx < x1:
+                            jj = ix[xx]
+                            xe = min(seg_end[xx], x1)
+                            wgt[ii + jj] += xe - xx
+                            xx = xe
+                    else:
+                        k = kpos[lab]
+                        eyy = i0[y] + ty[y]
+                        for xx in range(x, x1):
+                            if base_all[y, xx]:
+                                wgt[k] = 1.0
+                                val[k] = base[y, xx] if base_vote[y, xx] else np.nan
+                            ex[k] = j0[xx] + tx[xx]
+                            ey[k] = eyy
+                            k += 1
+                        kpos[lab] = k
     for lab in prange(n):
         if count[lab] == 0:
             continue
         e0 = e_start[lab]
         sy0, sx0 = sbox[lab, 0], sbox[lab, 2]
         bw = sbox[lab, 3] - sx0 + 1
-        k = e0
-        for y in range(pbox[lab, 0], pbox[lab, 1] + 1):
-            for x in range(pbox[lab, 2], pbox[lab, 3] + 1):
-                if labels[y, x] != lab:
-                    continue
-                if mode == 0:
-                    if base_all[y, x]:
-                        wgt[k] = 1.0
-                        val[k] = base[y, x] if base_vote[y, x] else np.nan
-                    ex[k] = j0[x] + tx[x]
-                    ey[k] = i0[y] + ty[y]
-                    k += 1
-                elif mode == 1:
-                    wgt[e0 + (iy[y] - sy0) * bw + (ix[x] - sx0)] += 1.0
-                else:
-                    a0 = i0[y]
-                    b0 = j0[x]
-                    wy1 = ty[y]
-                    wx1 = tx[x]
-                    for di in range(2):
-                        i = min(max(a0 + di, 0), h - 1)
-                        wy = wy1 if di == 1 else 1.0 - wy1
-                        for dj in range(2):
-                            j = min(max(b0 + dj, 0), w - 1)
-                            wx = wx1 if dj == 1 else 1.0 - wx1
-                            wgt[e0 + (i - sy0) * bw + (j - sx0)] += wx * wy
         if mode != 0:
             for i in range(sy0, sbox[lab, 1] + 1):
                 for j in range(sx0, sbox[lab, 3] + 1):
@@ -535,58 +698,6 @@ def _ensembles(labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, ba
     return e_start, val, wgt, ex, ey, smp, w_all, w_vote, sbox
 
 
-@njit(cache=True, inline="always")
-def _link(nb, n_nb, a, b, cap):
-    k = n_nb[a]
-    for u in range(k):
-        if nb[a, u] == b:
-            return
-    if k < cap:
-        nb[a, k] = b
-        n_nb[a] = k + 1
-
-
-@njit(cache=True, parallel=True)
-def _adjacency(labels, n, cap, n_chunks):  # pragma: no cover - numba
-    """Up to ``cap`` distinct 4-adjacent labels of every label.
-
-    Row chunks collect the label changes between horizontal and vertical neighbours into
-    private lists, merged in a fixed order.
-    """
-    H, W = labels.shape
-    rows = (H + n_chunks - 1) // n_chunks
-    pnb = np.full((n_chunks, n, cap), -1, np.int32)
-    pn = np.zeros((n_chunks, n), np.int32)
-    for c in prange(n_chunks):
-        nbc = pnb[c]
-        nc = pn[c]
-        pa = -1
-        pb = -1
-        for y in range(c * rows, min(H, (c + 1) * rows)):
-            for x in range(W - 1):
-                a = labels[y, x]
-                b = labels[y, x + 1]
-                if a != b:
-                    _link(nbc, nc, a, b, cap)
-                    _link(nbc, nc, b, a, cap)
-            if y + 1 < H:
-                for x in range(W):
-                    a = labels[y, x]
-                    b = labels[y + 1, x]
-                    if a != b and (a != pa or b != pb):  # runs along a boundary repeat the pair
-                        _link(nbc, nc, a, b, cap)
-                        _link(nbc, nc, b, a, cap)
-                        pa = a
-                        pb = b
-    nb = np.full((n, cap), -1, np.int32)
-    n_nb = np.zeros(n, np.int32)
-    for lab in prange(n):
-        for c in range(n_chunks):
-            for u in range(pn[c, lab]):
-                _link(nb, n_nb, lab, pnb[c, lab, u], cap)
-    return nb, n_nb
-
-
 # --------------------------------------------------------------------------------------
 # kernels: the estimate per superpixel
 
@@ -607,7 +718,7 @@ def _bin(v, lo, scale, bins):
     return b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mode(val, wgt, use, k, lo, scale, bins, hist):
     """Modal histogram bin of the entries ``use[:k]``; returns (mean of its votes, its weight).
 
@@ -639,7 +750,7 @@ def _mode(val, wgt, use, k, lo, scale, bins, hist):
     return acc / ws, ws
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _plane_fit(val, wgt, ex, ey, rw, k, cx, cy, a0):
     """Weighted least-squares plane ``z = a + b (x - cx) + c (y - cy)``, weights ``wgt * rw``.
 
@@ -713,7 +824,7 @@ def _own_modes(e_start, e_val, e_wgt, w_vote, bins, lo, hi, n_chunks):  # pragma
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_mode, vote, fill,
               ring_ok, nb, n_nb, mlab, nbr_weight, inv2sc2, plane, support, ring_w, bins, lo, hi,
               k_sigma, refine, split, amb_share, fac_lab, fac_planes, use_fac, tukey,
@@ -870,6 +981,10 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
             else:
                 cxx = (sx0 + sx1) * 0.5
                 cyy = (sy0 + sy1) * 0.5
+            # from here on the entries' coordinates are relative to the centre (cxx, cyy)
+            for e in range(k_own):
+                ex[e] -= cxx
+                ey[e] -= cyy
             a = m
             b = 0.0
             c = 0.0
@@ -886,8 +1001,8 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                         if ring_ok[i, j] and k < max_entries:
                             val[k] = vote[i, j]
                             wgt[k] = ring_w
-                            ex[k] = j
-                            ey[k] = i
+                            ex[k] = j - cxx
+                            ey[k] = i - cyy
                             own[k] = False
                             k += 1
                 init = False
@@ -909,10 +1024,10 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                     # no facet: the least-squares plane of all own votes, if they lie on one
                     for e in range(k):
                         rw[e] = 1.0 if own[e] else 0.0
-                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, cxx, cyy, a)
+                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, 0.0, 0.0, a)
                     ok = s0 > 0.0 and abs(a2 - m) <= t
                     for e in range(k_own):
-                        if abs(val[e] - (a2 + b2 * (ex[e] - cxx) + c2 * (ey[e] - cyy))) > t:
+                        if abs(val[e] - (a2 + b2 * ex[e] + c2 * ey[e])) > t:
                             ok = False
                     if ok:
                         b = b2
@@ -925,7 +1040,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                     # tolerances; hard inliers within one tolerance when tukey == 0)
                     n_own = 0
                     for e in range(k):
-                        pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                        pz = a + b * ex[e] + c * ey[e]
                         te = _tol(pz, k_sigma, _MIN_TOL)
                         res = abs(val[e] - pz)
                         if tukey > 0.0:
@@ -937,7 +1052,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                             n_own += 1
                     if n_own == 0:
                         break
-                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, cxx, cyy, a)
+                    a2, b2, c2, s0 = _plane_fit(val, wgt, ex, ey, rw, k, 0.0, 0.0, a)
                     if s0 <= 0.0:
                         break
                     a, b, c = a2, b2, c2
@@ -946,7 +1061,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                 w_pl = 0.0
                 w_ct = 0.0
                 for e in range(k_own):
-                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    pz = a + b * ex[e] + c * ey[e]
                     if abs(val[e] - pz) <= t:
                         w_pl += wgt[e]
                     if abs(val[e] - m) <= t:
@@ -966,7 +1081,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                 zlo = np.inf
                 zhi = -np.inf
                 for e in range(k):
-                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    pz = a + b * ex[e] + c * ey[e]
                     if abs(val[e] - pz) <= _tol(pz, k_sigma, _MIN_TOL):
                         zlo = min(zlo, pz)
                         zhi = max(zhi, pz)
@@ -977,7 +1092,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                 olo = np.inf
                 ohi = -np.inf
                 for e in range(k_own):
-                    pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                    pz = a + b * ex[e] + c * ey[e]
                     if abs(val[e] - pz) <= t:
                         olo = min(olo, val[e])
                         ohi = max(ohi, val[e])
@@ -989,7 +1104,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
             # of the residuals beyond two tolerances
             ws = 0.0
             for e in range(k_own):
-                pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                pz = a + b * ex[e] + c * ey[e]
                 res = val[e] - pz
                 use[e] = abs(res) > t
                 if not use[e]:
@@ -1006,7 +1121,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                     ws2 = 0.0
                     for e in range(k_own):
                         if use[e] and abs(val[e] - mb) <= tb:
-                            pz = a + b * (ex[e] - cxx) + c * (ey[e] - cyy)
+                            pz = a + b * ex[e] + c * ey[e]
                             if abs(val[e] - pz) > 2.0 * t:
                                 acc += wgt[e] * val[e]
                                 ws2 += wgt[e]
@@ -1035,17 +1150,44 @@ def _eval(model, lab, sx, sy):
 
 
 @njit(cache=True, parallel=True)
-def _paint(work, xw, yw, model, share, sxp, syp, out, conf):  # pragma: no cover - numba
-    """Every output pixel: its superpixel's surface (``work`` labels at 1/scale, ``xw``/``yw``
-    map output columns / rows to them)."""
-    H, W = out.shape
+def _paint(runs, ws, W, xw, yw, model, share, sxp, syp, out, conf, with_conf):  # pragma: no cover - numba
+    """Every output pixel: its superpixel's surface, run by run of the work label map (at
+    1/``ws``; ``xw``/``yw`` map output columns / rows to it); the confidence (the
+    superpixel's share) only ``with_conf``."""
+    run_x0, run_lab, row_beg, row_end = runs
+    H = out.shape[0]
+    Ww = xw[W - 1] + 1
     for y in prange(H):
         sy = syp[y]
         row = yw[y]
-        for x in range(W):
-            lab = work[row, xw[x]]
-            out[y, x] = _eval(model, lab, sxp[x], sy)
-            conf[y, x] = share[lab]
+        r1 = row_end[row]
+        for r in range(row_beg[row], r1):
+            lab = run_lab[r]
+            u1 = run_x0[r + 1] if r + 1 < r1 else Ww
+            x0 = run_x0[r] * ws
+            x1 = W if u1 >= Ww else u1 * ws
+            a = model[lab, 0]
+            b = model[lab, 1]
+            c = model[lab, 2]
+            cx = model[lab, 3]
+            zlo = model[lab, 5]
+            zhi = model[lab, 6]
+            ay = a + c * (sy - model[lab, 4])
+            if b == 0.0 and zlo <= ay <= zhi:
+                for x in range(x0, x1):
+                    out[y, x] = ay
+            else:
+                for x in range(x0, x1):
+                    z = a + b * (sxp[x] - cx) + c * (sy - model[lab, 4])
+                    if z < zlo:
+                        z = zlo
+                    elif z > zhi:
+                        z = zhi
+                    out[y, x] = z
+            if with_conf:
+                sh = share[lab]
+                for x in range(x0, x1):
+                    conf[y, x] = sh
 
 
 # --------------------------------------------------------------------------------------
@@ -1142,7 +1284,7 @@ def _grow_novote(status, nb, n_nb, mlab, model):  # pragma: no cover - numba
 @njit(cache=True, parallel=True)
 def _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
                    xl, yl, spatial, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out,
-                   conf):  # pragma: no cover - numba
+                   conf, with_conf):  # pragma: no cover - numba
     """Two-means split of bimodal superpixels (L*a*b* + position), seeded by the ToF modes.
 
     ``labels`` and the geometry arrays are at the work resolution (1/``ws``); the output is
@@ -1234,7 +1376,8 @@ def _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, 
                 for yy in range(pos[q, 0] * ws, min(H, pos[q, 0] * ws + ws)):
                     for xx in range(pos[q, 1] * ws, min(W, pos[q, 1] * ws + ws)):
                         out[yy, xx] = _eval(model, src_b, sxf[xx], syf[yy])
-                        conf[yy, xx] = share2[lab]
+                        if with_conf:
+                            conf[yy, xx] = share2[lab]
 
 
 @njit(cache=True, parallel=True)
@@ -1351,7 +1494,7 @@ def superpixel(
     confidence: np.ndarray | None = None,
     min_confidence: float = 0.5,
     tolerance: float = 2.5,
-    support: int = 2,
+    support: int | None = None,
     ring_weight: float = 0.5,
     tukey: float = 1.0,
     ambiguous_share: float = 0.3,
@@ -1412,9 +1555,9 @@ def superpixel(
     tolerance : float
         Noise tolerance of a mode, in noise stds (``sigma_rel * z``, estimated from the
         frame), at least 2 mm. Default 2.5.
-    support : int
+    support : int, optional
         Dilation in samples of a superpixel's sample bounding box whose smooth samples
-        support its plane (native votes, ``surface="plane"``). Default 2.
+        support its plane (native votes, ``surface="plane"``). Default 2 (0 with ``preview``).
     ring_weight : float
         Weight of a support sample outside the superpixel, in footprints (an own sample
         weighs its overlap in pixels). Default 0.5.
@@ -1429,13 +1572,13 @@ def superpixel(
         Weight of position against colour in the split of bimodal superpixels, L*a*b* units
         per grid interval ``S = sqrt(H W / n)``. Default 5.
     preview : bool
-        Fast setting: :data:`PREVIEW` (segmentation at half resolution, three SLIC iterations),
-        unless ``scale`` / ``iterations`` are given.
+        Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration,
+        no support ring), unless ``scale`` / ``iterations`` / ``support`` are given.
     scale : int, optional
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
-        default the engine's (3 with ``preview``).
+        default the engine's (1 with ``preview``).
     return_labels : bool
         Also return the superpixel labels.
     return_confidence : bool
@@ -1478,6 +1621,8 @@ def superpixel(
     return_confidence = _bool("return_confidence", return_confidence)
     neighbours = check_number("neighbours", neighbours, low=0)
     tolerance = check_number("tolerance", tolerance, low=0, low_open=True)
+    if support is None:
+        support = PREVIEW["support"] if preview else 2
     support = int(check_number("support", support, low=0, high=16, integer=True))
     ring_weight = check_number("ring_weight", ring_weight, low=0)
     tukey = check_number("tukey", tukey, low=0)
@@ -1575,14 +1720,11 @@ def superpixel(
         base_all = base_vote = np.zeros((1, 1), bool)
 
     # ---- the ensembles and the estimate per superpixel
-    count, cen, pbox, mlab = _label_stats(labels, n, lab_img, xl, yl, need_colour, 2)
+    count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
+        labels, n, lab_img, xl, yl, need_colour, need_colour, _NB_CAP if need_colour else 1, 2)
     mode = {"base": 0, "nearest": 1, "native": 2}[votes]
     e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox = _ensembles(
-        labels, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote, base_all, mode)
-    if need_colour:
-        nb, n_nb = _adjacency(labels, n, _NB_CAP, 2)
-    else:
-        nb, n_nb = np.full((n, 1), -1, np.int32), np.zeros(n, np.int32)
+        runs, Ww, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote, base_all, mode)
     own_mode = _own_modes(e_start, e_val, e_wgt, w_vote, bins, lo, hi, 64) if neighbours > 0 else np.zeros(1)
     n_own = np.diff(e_start)
     max_entries = int(n_own.max()) + _NB_CAP + 1
@@ -1600,23 +1742,25 @@ def superpixel(
         fac_lab, fac_planes, facets is not None, tukey, max_entries, 64,
     )
     out = np.empty((H, W), np.float32)
-    conf = np.empty((H, W), np.float32)
+    conf = np.empty((H, W) if return_confidence else (1, 1), np.float32)
 
     # ---- ambiguous superpixels
     if ambiguous == "split" and (status == _NOVOTE).any():
         reached = _grow_novote(status, nb, n_nb, mlab, model)
         share[reached] = 0.0
-    _paint(labels, xw, yw, model, share, sxf, syf, out, conf)
+    _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
         which = np.flatnonzero((status == _BIMODAL) & (count > 0)).astype(np.int64)
         spatial_w = spatial * spatial * n / (Hw * Ww)  # (spatial / S)^2, S = sqrt(H W / n)
         _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
-                       xl, yl, spatial_w, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out, conf)
+                       xl, yl, spatial_w, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out, conf,
+                       return_confidence)
 
     mask = far_mask_hr(far, (H, W))
     if mask is not None:
         out[mask] = np.nan
-        conf[mask] = 0.0
+        if return_confidence:
+            conf[mask] = 0.0
     res = [out]
     if return_labels:
         res.append(labels if ws == 1 else _upsample_labels(labels, ws, H, W))
