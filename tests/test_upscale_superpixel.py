@@ -100,9 +100,10 @@ def _slanted_plane(noise=0.01, seed=1):
     return rgb, cap.depth, gt, inner, sample_noise
 
 
-def test_slanted_plane_stays_a_plane():
+@pytest.mark.parametrize("surface", ["graph", "plane"])
+def test_slanted_plane_stays_a_plane(surface):
     rgb, tof, gt, inner, sample_noise = _slanted_plane()
-    d = upscale(rgb, tof, method="superpixel", surface="plane")
+    d = upscale(rgb, tof, method="superpixel", surface=surface)
     res = (d - gt)[inner]
     # the residual is within the noise of the plane fit (well below one sample's noise) ...
     assert np.sqrt(np.mean(res**2)) < 0.5 * sample_noise
@@ -116,8 +117,13 @@ def test_slanted_plane_stays_a_plane():
 
 def test_noise_free_plane_is_exact():
     rgb, tof, gt, inner, _ = _slanted_plane(noise=0.0)
-    d = upscale(rgb, tof, method="superpixel")
+    d = upscale(rgb, tof, method="superpixel", surface="plane")
     assert np.abs(d - gt)[inner].max() < 2e-3
+    # the graph surfaces join neighbours only within the noise tolerance (2 mm at least): on a
+    # noise-free slope rising more than that per superpixel they keep the modes (a staircase)
+    g = upscale(rgb, tof, method="superpixel", surface="graph")
+    c = upscale(rgb, tof, method="superpixel", surface="constant")
+    assert np.allclose(g[inner], c[inner], atol=1e-4)
 
 
 @pytest.mark.parametrize("settings", [{}, PAPER], ids=["default", "paper"])

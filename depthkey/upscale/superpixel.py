@@ -36,6 +36,17 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     own samples are split across an edge follows the neighbours whose mean CIE L*a*b* colour
     it shares, but never takes a depth none of its own samples measured.
 
+``surface="graph"`` (the default)
+    The superpixels' modes smoothed over the superpixel adjacency graph
+    (:mod:`depthkey.upscale._graph`): each mode is averaged with the modes of the adjacent
+    superpixels within ``graph_tolerance`` noise stds of it -- the same surface; across a depth
+    edge no neighbour is that close -- for ``graph_iterations`` Jacobi steps, then a plane per
+    superpixel is fitted (weighted least squares) to its own and its same-surface neighbours'
+    depths at their centroids, clamped to their range. Slanted and curved surfaces become
+    continuous planes averaged over several superpixels' votes (less noise than one
+    superpixel's plane), edges keep the modes (no plane tilted across a jump). Where a surface
+    rises by more than the tolerance from one superpixel to the next (steep, noise-free slopes)
+    the neighbours do not join and the modes stay: use ``surface="plane"`` there.
 ``surface="plane"``
     A robust plane per superpixel instead of a constant: iteratively reweighted least squares
     (Tukey's biweight, cut-off ``tukey`` tolerances) on the votes near the mode; the support
@@ -101,7 +112,7 @@ __all__ = [
 ]
 
 #: Surface models per superpixel.
-SURFACES = ("plane", "constant")
+SURFACES = ("graph", "plane", "constant")
 #: Vote sources: native samples with tent weights, native samples over nearest-neighbour
 #: footprints, the bicubic base (the paper).
 VOTES = ("native", "nearest", "base")
@@ -1139,6 +1150,33 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
     return model, status, share, share2, m2
 
 
+def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations):
+    """``surface="graph"``: the superpixels' surfaces smoothed over the adjacency graph and a
+    plane per superpixel through the centre depths of its same-surface neighbours
+    (:func:`depthkey.upscale._graph.graph_surfaces`; the same-surface test follows the
+    superpixel's own robust plane). Returns the new model."""
+    from ._graph import graph_surfaces, nb_pairs
+
+    cx = cen[:, 0] * ws * (w / W) - 0.5  # centroid: work pixels -> sample coordinates
+    cy = cen[:, 1] * ws * (h / H) - 0.5
+    # the surface at the own centroid (a copied neighbour surface is evaluated there)
+    z0 = model[:, 0] + model[:, 1] * (cx - model[:, 3]) + model[:, 2] * (cy - model[:, 4])
+    z0 = np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
+    tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
+    z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), nb_pairs(nb, n_nb), tol,
+                                         slopes=None, iterations=iterations, planes=True)
+    out = model.copy()
+    ok = np.isfinite(z)
+    out[ok, 0] = z[ok]
+    out[ok, 1] = gx[ok]
+    out[ok, 2] = gy[ok]
+    out[ok, 3] = cx[ok]
+    out[ok, 4] = cy[ok]
+    out[ok, 5] = zlo[ok]
+    out[ok, 6] = zhi[ok]
+    return out
+
+
 @njit(cache=True, inline="always")
 def _eval(model, lab, sx, sy):
     z = model[lab, 0] + model[lab, 1] * (sx - model[lab, 3]) + model[lab, 2] * (sy - model[lab, 4])
@@ -1486,7 +1524,7 @@ def superpixel(
     labels: np.ndarray | None = None,
     seed: int = 0,
     hole_radius: int = HOLE_RADIUS,
-    surface: str = "plane",
+    surface: str = "graph",
     votes: str = "native",
     reject_flying: bool = True,
     ambiguous: str = "split",
@@ -1500,6 +1538,8 @@ def superpixel(
     ambiguous_share: float = 0.3,
     colour_sigma: float = 8.0,
     spatial: float = 5.0,
+    graph_tolerance: float = 2.0,
+    graph_iterations: int = 2,
     preview: bool = False,
     scale: int | None = None,
     iterations: int | None = None,
@@ -1533,8 +1573,8 @@ def superpixel(
     hole_radius : int
         See :func:`depthkey.upscale.interp.nearest`: the output is NaN over samples farther
         than this from every valid sample.
-    surface : {"plane", "constant"}
-        Surface model per superpixel (module notes). Default ``plane``.
+    surface : {"graph", "plane", "constant"}
+        Surface model per superpixel (module notes). Default ``graph``.
     votes : {"native", "nearest", "base"}
         Vote with the native ToF samples (tent or nearest-neighbour footprint weights) or the
         bicubic base (the paper). Default ``native``.
@@ -1571,6 +1611,11 @@ def superpixel(
     spatial : float
         Weight of position against colour in the split of bimodal superpixels, L*a*b* units
         per grid interval ``S = sqrt(H W / n)``. Default 5.
+    graph_tolerance : float
+        ``surface="graph"``: neighbours within this many noise stds (``sigma_rel * z``, at least
+        2 mm) are on the same surface. Default 2.
+    graph_iterations : int
+        ``surface="graph"``: smoothing steps of the modes before the planes (0-100). Default 2.
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration,
         no support ring), unless ``scale`` / ``iterations`` / ``support`` are given.
@@ -1629,6 +1674,8 @@ def superpixel(
     ambiguous_share = check_number("ambiguous_share", ambiguous_share, low=0, high=1, low_open=True)
     colour_sigma = check_number("colour_sigma", colour_sigma, low=0, low_open=True)
     spatial = check_number("spatial", spatial, low=0)
+    graph_tolerance = check_number("graph_tolerance", graph_tolerance, low=0, low_open=True)
+    graph_iterations = int(check_number("graph_iterations", graph_iterations, low=0, high=100, integer=True))
     min_confidence = check_number("min_confidence", min_confidence, low=0, high=1)
     if scale is None:
         scale = PREVIEW["scale"] if preview else 1
@@ -1667,6 +1714,7 @@ def superpixel(
         labels = np.ascontiguousarray(labels, dtype=np.int32)
     n = int(labels.max()) + 1
     need_colour = neighbours > 0 or ambiguous == "split"
+    need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
     if lab_img is None:
@@ -1721,7 +1769,7 @@ def superpixel(
 
     # ---- the ensembles and the estimate per superpixel
     count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
-        labels, n, lab_img, xl, yl, need_colour, need_colour, _NB_CAP if need_colour else 1, 2)
+        labels, n, lab_img, xl, yl, need_colour, need_adj, _NB_CAP if need_adj else 1, 2)
     mode = {"base": 0, "nearest": 1, "native": 2}[votes]
     e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox = _ensembles(
         runs, Ww, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote, base_all, mode)
@@ -1734,7 +1782,7 @@ def superpixel(
     fac_lab = facets.labels if facets is not None else np.full((1, 1), -1, np.int32)
     fac_planes = facets.planes if facets is not None and len(facets.planes) else np.zeros((1, 3))
     ring_w = ring_weight * (Hw / h) * (Ww / w)  # a footprint, in work pixels
-    refine = surface == "plane" or ambiguous == "split" or neighbours > 0
+    refine = surface != "constant" or ambiguous == "split" or neighbours > 0
     model, status, share, share2, m2 = _estimate(
         e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_mode, vote, filled,
         ring_ok, nb, n_nb, mlab, float(neighbours), 1.0 / (2.0 * colour_sigma**2), surface == "plane",
@@ -1748,6 +1796,9 @@ def superpixel(
     if ambiguous == "split" and (status == _NOVOTE).any():
         reached = _grow_novote(status, nb, n_nb, mlab, model)
         share[reached] = 0.0
+    if surface == "graph":
+        model = _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma * graph_tolerance / tolerance,
+                             graph_iterations)
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
         which = np.flatnonzero((status == _BIMODAL) & (count > 0)).astype(np.int64)

@@ -1,0 +1,70 @@
+"""The superpixel-graph surfaces of the superpixel upscaler (depthkey.upscale._graph)."""
+
+import numpy as np
+
+from depthkey.upscale._graph import graph_surfaces, label_pairs, nb_pairs, render_planes
+
+
+def _grid_labels(ny, nx, s):
+    """ny x nx square superpixels of s x s pixels, labels row by row."""
+    return np.kron(np.arange(ny * nx).reshape(ny, nx), np.ones((s, s), int)).astype(np.int32)
+
+
+def test_label_pairs_hand_computed():
+    labels = np.array([[0, 0, 1],
+                       [2, 3, 1],
+                       [2, 3, 3]], np.int32)
+    got = {tuple(p) for p in label_pairs(labels)}
+    assert got == {(0, 1), (0, 2), (0, 3), (1, 3), (2, 3)}
+    assert len(label_pairs(labels)) == 5  # each pair once
+    assert label_pairs(np.full((3, 3), -1, np.int32)).shape == (0, 2)
+
+
+def test_nb_pairs_from_symmetric_lists():
+    nb = np.array([[1, 2], [0, 0], [0, 0]], np.int32)
+    n_nb = np.array([2, 1, 1], np.int32)
+    assert [tuple(p) for p in nb_pairs(nb, n_nb)] == [(0, 1), (0, 2)]
+
+
+def _centres(labels):
+    n = labels.max() + 1
+    yy, xx = np.mgrid[0:labels.shape[0], 0:labels.shape[1]]
+    cnt = np.bincount(labels.ravel(), minlength=n).astype(float)
+    cx = np.bincount(labels.ravel(), (xx + 0.5).ravel(), n) / cnt
+    cy = np.bincount(labels.ravel(), (yy + 0.5).ravel(), n) / cnt
+    return cx, cy, cnt
+
+
+def test_noisy_plane_is_smoothed_and_a_step_stays_hard():
+    # 12 x 12 superpixels of 8 px: the left half a slanted plane z = 2 + 0.001 x with noise,
+    # the right half a wall 1 m behind; the noise tolerance 1.5 cm
+    labels = _grid_labels(12, 12, 8)
+    cx, cy, cnt = _centres(labels)
+    rng = np.random.default_rng(3)
+    left = cx < 48
+    truth = np.where(left, 2.0 + 0.001 * cx, 3.0)
+    noisy = truth + rng.normal(0, 0.005, truth.shape)
+    z, gx, gy, zlo, zhi = graph_surfaces(noisy, cx, cy, cnt, label_pairs(labels), 0.015, iterations=1)
+    out = render_planes(labels, z, gx, gy, cx, cy)
+    yy, xx = np.mgrid[0:96, 0:96]
+    gt = np.where(xx + 0.5 < 48, 2.0 + 0.001 * (xx + 0.5), 3.0)
+    before = render_planes(labels, noisy, np.zeros_like(z), np.zeros_like(z), cx, cy)
+    err_after = np.sqrt(np.mean((out - gt) ** 2))
+    err_before = np.sqrt(np.mean((before - gt) ** 2))
+    assert err_after < 0.6 * err_before
+    # hard edge: no depth between the surfaces (2.05 .. 2.95) anywhere
+    assert not ((out > 2.1) & (out < 2.9)).any()
+    # interior slopes recovered (x slope 0.001 per pixel, none in y)
+    inner = left & (cx > 12) & (cx < 36) & (cy > 12) & (cy < 84)
+    assert abs(np.median(gx[inner]) - 0.001) < 3e-4 and abs(np.median(gy[inner])) < 3e-4
+    assert (zlo <= z + 1e-12).all() and (z <= zhi + 1e-12).all()
+
+
+def test_unknown_superpixels_neither_give_nor_take():
+    labels = _grid_labels(3, 3, 4)
+    cx, cy, cnt = _centres(labels)
+    depth = np.full(9, 2.0)
+    depth[4] = np.nan
+    z, gx, gy, _, _ = graph_surfaces(depth, cx, cy, cnt, label_pairs(labels), 0.01, iterations=3)
+    assert np.isnan(z[4]) and np.allclose(np.delete(z, 4), 2.0)
+    assert np.allclose(gx[np.isfinite(z)], 0) and np.allclose(gy[np.isfinite(z)], 0)
