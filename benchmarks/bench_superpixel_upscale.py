@@ -55,7 +55,7 @@ if str(REPO) not in sys.path:
 from depthkey import bench  # noqa: E402
 from depthkey.metrics import flying_pixel_rate  # noqa: E402
 from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
-from depthkey.upscale.superpixel import PAPER, PREVIEW  # noqa: E402
+from depthkey.upscale.superpixel import ITERATIONS, PAPER, PREVIEW  # noqa: E402
 
 VARIANTS = {
     "paper": dict(PAPER),
@@ -195,10 +195,11 @@ def speed(rgb, grid, repeat):
         "ours, paper estimator (**PAPER, our SLIC)": lambda: upscale(rgb, grid, method="superpixel", **PAPER),
     }
     _, lab = fast_lab(rgb)
-    labels = segment(rgb, n_segments=n, lab=lab)
+    labels = segment(rgb, n_segments=n, lab=lab, max_num_iter=ITERATIONS["slic"])
     stages = {
         "L*a*b* (fast_lab, full res)": lambda: fast_lab(rgb),
-        "SLIC full res, 10 iterations (lab given)": lambda: segment(rgb, n_segments=n, lab=lab),
+        f"SLIC full res, {ITERATIONS['slic']} iterations (lab given)": lambda: segment(
+            rgb, n_segments=n, lab=lab, max_num_iter=ITERATIONS["slic"]),
         "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels),
         f"L*a*b* 1/{PREVIEW['scale']} res (preview)": lambda: fast_lab(rgb, scale=PREVIEW["scale"]),
         f"SLIC 1/{PREVIEW['scale']} res, {PREVIEW['iterations']} iteration(s) (preview)": lambda: _slic_half(rgb, n),

@@ -103,6 +103,7 @@ from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_i
 __all__ = [
     "PAPER",
     "PREVIEW",
+    "ITERATIONS",
     "SURFACES",
     "VOTES",
     "AMBIGUOUS",
@@ -120,6 +121,11 @@ VOTES = ("native", "nearest", "base")
 AMBIGUOUS = ("split", "off")
 
 #: The plain method of Hach et al. 2016 (every extension off).
+#: Segmentation iterations of the full setting per engine (engine default where absent): SLIC
+#: has converged for this purpose after 5 k-means passes (the benchmark's NADEC, smooth RMSE
+#: and flying pixels at 5 and 10 iterations agree within their noise), at half the time.
+ITERATIONS = {"slic": 5}
+
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration, planes
@@ -1623,7 +1629,7 @@ def superpixel(
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
-        default the engine's (1 with ``preview``).
+        default :data:`ITERATIONS` (SLIC: 5), else the engine's (1 with ``preview``).
     return_labels : bool
         Also return the superpixel labels.
     return_confidence : bool
@@ -1682,6 +1688,8 @@ def superpixel(
     scale = int(check_number("scale", scale, low=1, high=8, integer=True))
     if iterations is None and preview:
         iterations = PREVIEW["iterations"]
+    elif iterations is None and labels is None:
+        iterations = ITERATIONS.get(segmentation)
     if iterations is not None:
         iterations = int(check_number("iterations", iterations, low=1, integer=True))
     H, W = rgb.shape[:2]
