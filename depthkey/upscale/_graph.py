@@ -99,7 +99,7 @@ def _csr(pairs, n):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _surfaces(z0, sx0, sy0, cx, cy, w0, start, nbr, tol, iterations, planes):  # pragma: no cover - numba
+def _surfaces(z0, sx0, sy0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no cover - numba
     n = z0.size
     z = z0.copy()
     nxt = z0.copy()
@@ -112,8 +112,8 @@ def _surfaces(z0, sx0, sy0, cx, cy, w0, start, nbr, tol, iterations, planes):  #
                 continue
             num = w0[i] * zi
             den = w0[i]
-            for t in range(start[i], start[i + 1]):
-                j = nbr[t]
+            for t in range(n_nb[i]):
+                j = nb[i, t]
                 zj = z[j]
                 if not np.isfinite(zj):
                     continue
@@ -131,8 +131,8 @@ def _surfaces(z0, sx0, sy0, cx, cy, w0, start, nbr, tol, iterations, planes):  #
         zi = z[i]
         if not np.isfinite(zi):
             continue
-        for t in range(start[i], start[i + 1]):
-            j = nbr[t]
+        for t in range(n_nb[i]):
+            j = nb[i, t]
             zj = z[j]
             carry = sx0[i] * (cx[j] - cx[i]) + sy0[i] * (cy[j] - cy[i])
             if np.isfinite(zj) and abs(zj - zi - carry) < tol[i]:
@@ -145,8 +145,8 @@ def _surfaces(z0, sx0, sy0, cx, cy, w0, start, nbr, tol, iterations, planes):  #
                 continue
             sw = w0[i]
             sx = sy = sxx = sxy = syy = sz = sxz = syz = 0.0
-            for t in range(start[i], start[i + 1]):
-                j = nbr[t]
+            for t in range(n_nb[i]):
+                j = nb[i, t]
                 zj = z[j]
                 if not np.isfinite(zj):
                     continue
@@ -211,7 +211,8 @@ def nb_pairs(nb, n_nb) -> np.ndarray:
     return _nb_pairs(np.ascontiguousarray(nb), np.ascontiguousarray(n_nb))
 
 
-def graph_surfaces(depth, cx, cy, count, pairs, tol, *, slopes=None, iterations: int = 3, planes: bool = True):
+def graph_surfaces(depth, cx, cy, count, pairs, tol, *, slopes=None, neighbours=None, iterations: int = 3,
+                   planes: bool = True):
     """Smooth per-superpixel depths over the adjacency graph and fit a plane per superpixel.
 
     Parameters
@@ -223,7 +224,7 @@ def graph_surfaces(depth, cx, cy, count, pairs, tol, *, slopes=None, iterations:
     count : (n,) float
         Pixel counts (the weights).
     pairs : (m, 2) int
-        Adjacent superpixels (:func:`label_pairs`).
+        Adjacent superpixels (:func:`label_pairs`); ignored when ``neighbours`` is given.
     tol : (n,) float or float
         Same-surface tolerance per superpixel, metres: a neighbour takes part when its depth is
         within ``tol`` of the superpixel's.
@@ -231,6 +232,9 @@ def graph_surfaces(depth, cx, cy, count, pairs, tol, *, slopes=None, iterations:
         Each superpixel's own slopes (metres per unit of ``cx, cy``), e.g. of its robust plane:
         the same-surface test carries its depth along them to the neighbour's centre, so that
         neighbours on a slanted surface take part. Default 0 (a constant per superpixel).
+    neighbours : (nb, n_nb), optional
+        The same adjacency as symmetric neighbour lists, ``nb[i, :n_nb[i]]`` (what the
+        superpixel upscaler has at hand).
     iterations : int
         Diffusion steps (0 = none; Jacobi steps, so the result does not depend on label order).
     planes : bool
@@ -247,14 +251,23 @@ def graph_surfaces(depth, cx, cy, count, pairs, tol, *, slopes=None, iterations:
     z = np.ascontiguousarray(depth, np.float64)
     n = z.size
     tol = np.ascontiguousarray(np.broadcast_to(np.asarray(tol, np.float64), (n,)))
-    start, nbr = _csr(np.ascontiguousarray(np.asarray(pairs, np.int64).reshape(-1, 2)), n)
+    if neighbours is None:
+        start, nbr = _csr(np.ascontiguousarray(np.asarray(pairs, np.int64).reshape(-1, 2)), n)
+        deg = np.diff(start)
+        nb = np.zeros((n, max(int(deg.max()) if n else 0, 1)), np.int64)
+        col = np.arange(nbr.size) - np.repeat(start[:-1], deg)
+        nb[np.repeat(np.arange(n), deg), col] = nbr
+        n_nb = deg
+    else:
+        nb, n_nb = neighbours
     if slopes is None:
         sx0 = sy0 = np.zeros(n)
     else:
         sx0 = np.nan_to_num(np.ascontiguousarray(slopes[0], np.float64))
         sy0 = np.nan_to_num(np.ascontiguousarray(slopes[1], np.float64))
     return _surfaces(z, sx0, sy0, np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
-                     np.ascontiguousarray(count, np.float64), start, nbr, tol, int(iterations), bool(planes))
+                     np.ascontiguousarray(count, np.float64), np.ascontiguousarray(nb), np.ascontiguousarray(n_nb),
+                     tol, int(iterations), bool(planes))
 
 
 @njit(cache=True)
@@ -275,8 +288,8 @@ def _smooth_planes(model, w0, start, nbr, tol, iterations):  # pragma: no cover 
             sc = w0[i] * cur[i, 2]
             lo = ai
             hi = ai
-            for t in range(start[i], start[i + 1]):
-                j = nbr[t]
+            for t in range(n_nb[i]):
+                j = nb[i, t]
                 if not np.isfinite(cur[j, 0]) or w0[j] <= 0:
                     continue
                 # neighbour j's plane at i's centre, and i's plane at j's centre: the same surface

@@ -1161,7 +1161,7 @@ def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iteration
     plane per superpixel through the centre depths of its same-surface neighbours
     (:func:`depthkey.upscale._graph.graph_surfaces`; the same-surface test follows the
     superpixel's own robust plane). Returns the new model."""
-    from ._graph import graph_surfaces, nb_pairs
+    from ._graph import graph_surfaces
 
     cx = cen[:, 0] * ws * (w / W) - 0.5  # centroid: work pixels -> sample coordinates
     cy = cen[:, 1] * ws * (h / H) - 0.5
@@ -1169,8 +1169,8 @@ def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iteration
     z0 = model[:, 0] + model[:, 1] * (cx - model[:, 3]) + model[:, 2] * (cy - model[:, 4])
     z0 = np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
     tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
-    z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), nb_pairs(nb, n_nb), tol,
-                                         slopes=None, iterations=iterations, planes=True)
+    z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), None, tol, neighbours=(nb, n_nb),
+                                         iterations=iterations, planes=True)
     out = model.copy()
     ok = np.isfinite(z)
     out[ok, 0] = z[ok]
