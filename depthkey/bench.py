@@ -289,7 +289,8 @@ def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
     small_rgb, small = rgb[:108, :192], grid[:9, :16]
     times = {}
     for m in methods:
-        run_method(m, small_rgb, small)  # warm-up: numba compilation
+        run_method(m, small_rgb, small)  # warm-up: numba compilation ...
+        run_method(m, rgb, grid)  # ... and the kernels only a full frame reaches
         best = np.inf
         for _ in range(repeat):
             _, dt = _timed(run_method, m, rgb, grid)
