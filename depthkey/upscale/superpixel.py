@@ -1739,9 +1739,11 @@ def superpixel(
     facets = None
     flying = np.zeros((h, w), bool)
     fparams = dict(sigma_rel=sigma_rel, threshold_sigmas=tolerance, n_seeds=2, seed=seed)
-    if reject_flying:
+    if reject_flying and surface == "plane":  # the facets seed the planes' slopes
         flying, facets = flying_pixels(depth, confidence=confidence, min_confidence=min_confidence,
                                        return_facets=True, **fparams)
+    elif reject_flying:
+        flying = flying_pixels(depth, confidence=confidence, min_confidence=min_confidence, **fparams)
     elif surface == "plane" and native:
         facets = facet_superpixels(depth, **fparams)
     allv = np.where(valid, depth, np.nan).astype(np.float32)
