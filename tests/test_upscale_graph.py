@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from depthkey.upscale._graph import graph_surfaces, label_pairs, nb_pairs, render_planes
+from depthkey.upscale._graph import graph_surfaces, label_neighbours
 
 
 def _grid_labels(ny, nx, s):
@@ -10,20 +10,26 @@ def _grid_labels(ny, nx, s):
     return np.kron(np.arange(ny * nx).reshape(ny, nx), np.ones((s, s), int)).astype(np.int32)
 
 
-def test_label_pairs_hand_computed():
+def _pairs(neighbours):
+    nb, n_nb = neighbours
+    return [(i, int(nb[i, t])) for i in range(len(n_nb)) for t in range(n_nb[i])]
+
+
+def _render(labels, z, gx, gy, cx, cy):
+    yy, xx = np.mgrid[0:labels.shape[0], 0:labels.shape[1]] + 0.5
+    return z[labels] + gx[labels] * (xx - cx[labels]) + gy[labels] * (yy - cy[labels])
+
+
+def test_label_neighbours_hand_computed():
     labels = np.array([[0, 0, 1],
                        [2, 3, 1],
                        [2, 3, 3]], np.int32)
-    got = {tuple(p) for p in label_pairs(labels)}
+    pairs = _pairs(label_neighbours(labels))
+    got = {(a, b) for a, b in pairs if a < b}
     assert got == {(0, 1), (0, 2), (0, 3), (1, 3), (2, 3)}
-    assert len(label_pairs(labels)) == 5  # each pair once
-    assert label_pairs(np.full((3, 3), -1, np.int32)).shape == (0, 2)
-
-
-def test_nb_pairs_from_symmetric_lists():
-    nb = np.array([[1, 2], [0, 0], [0, 0]], np.int32)
-    n_nb = np.array([2, 1, 1], np.int32)
-    assert [tuple(p) for p in nb_pairs(nb, n_nb)] == [(0, 1), (0, 2)]
+    assert len(pairs) == 2 * 5  # each pair once per side: the lists are symmetric
+    assert set(pairs) == {(b, a) for a, b in pairs}
+    assert _pairs(label_neighbours(np.full((3, 3), -1, np.int32), 1)) == []
 
 
 def _centres(labels):
@@ -44,11 +50,11 @@ def test_noisy_plane_is_smoothed_and_a_step_stays_hard():
     left = cx < 48
     truth = np.where(left, 2.0 + 0.001 * cx, 3.0)
     noisy = truth + rng.normal(0, 0.005, truth.shape)
-    z, gx, gy, zlo, zhi = graph_surfaces(noisy, cx, cy, cnt, label_pairs(labels), 0.015, iterations=1)
-    out = render_planes(labels, z, gx, gy, cx, cy)
+    z, gx, gy, zlo, zhi = graph_surfaces(noisy, cx, cy, cnt, label_neighbours(labels), 0.015, iterations=1)
+    out = _render(labels, z, gx, gy, cx, cy)
     yy, xx = np.mgrid[0:96, 0:96]
     gt = np.where(xx + 0.5 < 48, 2.0 + 0.001 * (xx + 0.5), 3.0)
-    before = render_planes(labels, noisy, np.zeros_like(z), np.zeros_like(z), cx, cy)
+    before = _render(labels, noisy, np.zeros_like(z), np.zeros_like(z), cx, cy)
     err_after = np.sqrt(np.mean((out - gt) ** 2))
     err_before = np.sqrt(np.mean((before - gt) ** 2))
     assert err_after < 0.6 * err_before
@@ -65,6 +71,6 @@ def test_unknown_superpixels_neither_give_nor_take():
     cx, cy, cnt = _centres(labels)
     depth = np.full(9, 2.0)
     depth[4] = np.nan
-    z, gx, gy, _, _ = graph_surfaces(depth, cx, cy, cnt, label_pairs(labels), 0.01, iterations=3)
+    z, gx, gy, _, _ = graph_surfaces(depth, cx, cy, cnt, label_neighbours(labels), 0.01, iterations=3)
     assert np.isnan(z[4]) and np.allclose(np.delete(z, 4), 2.0)
     assert np.allclose(gx[np.isfinite(z)], 0) and np.allclose(gy[np.isfinite(z)], 0)

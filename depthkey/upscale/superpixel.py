@@ -1159,8 +1159,8 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
 def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations):
     """``surface="graph"``: the superpixels' surfaces smoothed over the adjacency graph and a
     plane per superpixel through the centre depths of its same-surface neighbours
-    (:func:`depthkey.upscale._graph.graph_surfaces`; the same-surface test follows the
-    superpixel's own robust plane). Returns the new model."""
+    (:func:`depthkey.upscale._graph.graph_surfaces`: neighbours within the tolerance of the
+    superpixel's depth at its centroid). Returns the new model."""
     from ._graph import graph_surfaces
 
     cx = cen[:, 0] * ws * (w / W) - 0.5  # centroid: work pixels -> sample coordinates
@@ -1169,7 +1169,7 @@ def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iteration
     z0 = model[:, 0] + model[:, 1] * (cx - model[:, 3]) + model[:, 2] * (cy - model[:, 4])
     z0 = np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
     tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
-    z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), None, tol, neighbours=(nb, n_nb),
+    z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), (nb, n_nb), tol,
                                          iterations=iterations, planes=True)
     out = model.copy()
     ok = np.isfinite(z)
