@@ -74,3 +74,19 @@ def test_unknown_superpixels_neither_give_nor_take():
     z, gx, gy, _, _ = graph_surfaces(depth, cx, cy, cnt, label_neighbours(labels), 0.01, iterations=3)
     assert np.isnan(z[4]) and np.allclose(np.delete(z, 4), 2.0)
     assert np.allclose(gx[np.isfinite(z)], 0) and np.allclose(gy[np.isfinite(z)], 0)
+
+
+def test_result_does_not_depend_on_label_order():
+    # the same superpixels numbered in another order give the same planes (every fit reads the
+    # smoothed depths, never a plane fitted earlier in the same pass)
+    labels = _grid_labels(6, 6, 6)
+    cx, cy, cnt = _centres(labels)
+    rng = np.random.default_rng(5)
+    depth = 2.0 + 0.002 * cx + 0.001 * cy + rng.normal(0, 0.003, cx.shape)
+    ref = graph_surfaces(depth, cx, cy, cnt, label_neighbours(labels), 0.02, iterations=2)
+    perm = rng.permutation(labels.max() + 1)  # old label i becomes perm[i]
+    inv = np.argsort(perm)
+    relabelled = perm[labels].astype(np.int32)
+    got = graph_surfaces(depth[inv], cx[inv], cy[inv], cnt[inv], label_neighbours(relabelled), 0.02, iterations=2)
+    for a, b in zip(ref, got):
+        np.testing.assert_allclose(b[perm], a, rtol=0, atol=1e-12)

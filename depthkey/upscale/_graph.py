@@ -106,6 +106,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
                 zlo[i] = min(zlo[i], zj)
                 zhi[i] = max(zhi[i], zj)
     if planes:
+        zp = z.copy()  # the planes go to a copy: every fit reads the smoothed depths, not other planes
         for i in range(n):
             zi = z[i]
             if not np.isfinite(zi):
@@ -140,11 +141,12 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
             c11 = sw * syy - sy * sy
             c12 = sx * sy - sw * sxy
             c22 = sw * sxx - sx * sx
-            z[i] = zi + (c00 * sz + c01 * sxz + c02 * syz) / det
+            zp[i] = zi + (c00 * sz + c01 * sxz + c02 * syz) / det
             gx[i] = (c01 * sz + c11 * sxz + c12 * syz) / det
             gy[i] = (c02 * sz + c12 * sxz + c22 * syz) / det
-            zlo[i] = min(zlo[i], z[i])
-            zhi[i] = max(zhi[i], z[i])
+            zlo[i] = min(zlo[i], zp[i])
+            zhi[i] = max(zhi[i], zp[i])
+        z = zp
     return z, gx, gy, zlo, zhi
 
 
