@@ -29,6 +29,7 @@ import numba
 import numpy as np
 from numba import prange
 
+from depthkey._finite import all_finite
 from depthkey.errors import ParameterError
 
 __all__ = [
@@ -84,7 +85,7 @@ def validate_image(image, where: str) -> np.ndarray:
             f"got dtype {arr.dtype}"
         )
     arr = np.ascontiguousarray(arr, dtype=np.float32)
-    if not _all_finite(arr.reshape(-1)):
+    if not all_finite(arr):
         n_bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise ParameterError(
             f"{where}: image must be finite, found {n_bad} NaN/inf values"
@@ -132,24 +133,6 @@ def validate_positive(value, name: str, where: str) -> float:
     if not np.isfinite(v) or v <= 0.0:
         raise ParameterError(f"{where}: {name} must be a finite number > 0, got {value!r}")
     return v
-
-
-@numba.njit(cache=True, parallel=True, fastmath={"reassoc"})
-def _all_finite(flat):
-    # x * 0 is 0 for finite x and NaN for NaN / +-inf; NaN survives the (vectorised) sum;
-    # parallel over blocks of 64 Ki values
-    n = flat.size
-    n_blocks = (n + 65535) >> 16
-    part = np.empty(n_blocks, dtype=np.float32)
-    for b in prange(n_blocks):
-        acc = np.float32(0.0)
-        for i in range(b << 16, min(n, (b + 1) << 16)):
-            acc += flat[i] * np.float32(0.0)
-        part[b] = acc
-    ok = True
-    for b in range(n_blocks):
-        ok = ok and part[b] == 0.0
-    return ok
 
 
 # --------------------------------------------------------------------------------------

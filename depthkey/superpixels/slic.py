@@ -40,9 +40,9 @@ import numba
 import numpy as np
 from numba import prange
 
+from depthkey._finite import all_finite
 from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
-    _all_finite,
     connectivity_in_place,
     image_to_lab,
     validate_image,
@@ -508,7 +508,7 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     lp, ap, bp, pref = _work_arrays(h, w)
     with numba.parallel_chunksize(1):
         _planes(lab_img, lp, ap, bp, pref)
-        if lab is not None and not _all_finite(np.ascontiguousarray(pref[:, w]).reshape(-1)):
+        if lab is not None and not all_finite(pref[:, w]):
             # a NaN / inf in a row makes the row's sum non-finite (so does an overflow
             # of absurd finite values): the exact check and its message
             validate_image(lab_img, f"{where} (lab)")

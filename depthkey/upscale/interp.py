@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 from depthkey.errors import ParameterError
-from depthkey.superpixels._common import _all_finite
+from depthkey._finite import all_finite
 
 __all__ = ["nearest", "bilinear", "bicubic"]
 
@@ -100,7 +100,7 @@ def check_inputs(rgb, depth):
         )
     rgb = rgb.astype(np.float32, copy=False)
     depth = depth.astype(np.float32, copy=False)
-    if not _all_finite(np.ascontiguousarray(rgb).reshape(-1)):  # parallel; the count only on failure
+    if not all_finite(rgb):  # parallel; the count only on failure
         n = int(rgb.size - np.count_nonzero(np.isfinite(rgb)))
         raise ParameterError(f"rgb: expected finite values, found {n} NaN/inf values")
     if np.isinf(depth).any():
