@@ -7,6 +7,8 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
       ``+reject``, ``+neighbours``, ``+plane``, ``+split``);
     * ``default`` (all on: the recommended setting) and ``preview`` (``preview=True``);
+    * the *superpixel oracle*: the default segmentation with the ground-truth median per
+      superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
       3-sigma intervals come from the bicubic base, not from the truth), and the flying-pixel
       rate of the ground truth plus Gaussian noise of the method's own smooth-surface RMSE
@@ -116,8 +118,23 @@ def evaluate(scenes, methods, variants):
     return rows
 
 
+def oracle(scene):
+    """The best depth any per-superpixel estimator can give with the default segmentation.
+
+    Every superpixel of ``upscale(..., method="superpixel")`` (its own labels) gets the median of
+    the ground truth under it: what remains wrong is where the superpixels cross depth edges.
+    """
+    from scipy import ndimage
+
+    _, labels = upscale(scene.rgb, scene.grid, method="superpixel", return_labels=True)
+    ok = np.isfinite(scene.gt)
+    n = int(labels.max()) + 1
+    med = ndimage.median(np.where(ok, scene.gt, 0.0), labels=np.where(ok, labels, -1), index=np.arange(n))
+    return np.nan_to_num(np.asarray(med, np.float32))[labels]
+
+
 def floors(scenes, rmse_smooth_by_scene):
-    """GT NADEC and the flying rate of GT + noise of the given smooth RMSE, per scene."""
+    """Per scene: GT NADEC, GT flying, GT + noise flying and orphan, the superpixel oracle's NADEC."""
     out = {}
     for s in scenes:
         f = int(round(s.rgb.shape[1] / s.grid.shape[1]))
@@ -127,7 +144,7 @@ def floors(scenes, rmse_smooth_by_scene):
         fly = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         fly_gt = flying_pixel_rate(s.gt, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         orphan = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, rule="orphan")
-        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan)
+        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s)))
     return out
 
 
@@ -428,6 +445,7 @@ def main(argv=None) -> int:
     prev_t = min(times["ours, preview (preview=True)"])
     med = {k: float(np.median(v)) for k, v in times.items()}
     gt_nadec = float(np.mean([fl[n][0] for n in names]))
+    oracle_nadec = float(np.mean([fl[n][4] for n in names]))
     fly_floor = float(np.mean([fl[n][2] for n in names]))
     fly_gt = float(np.mean([fl[n][1] for n in names]))
     orphan_floor = float(np.mean([fl[n][3] for n in names]))
@@ -469,7 +487,13 @@ def main(argv=None) -> int:
         "",
         f"The ground truth itself scores NADEC {100 * gt_nadec:.3f} % on these scenes: the metric's 3-sigma intervals "
         "come from the bicubic base, so on Middlebury (object = a GT depth segment, patches holding slanted "
-        "surfaces and other objects) a correct depth is penalised and smoothing is rewarded. Per scene:",
+        "surfaces and other objects) a correct depth is penalised and smoothing is rewarded. The 60 % bar asks for "
+        f"{100 * 0.4 * bic:.3f} %. The *superpixel oracle* (every superpixel of the default segmentation given the "
+        f"median of the ground truth under it: a perfect constant per superpixel) scores {100 * oracle_nadec:.3f} %: "
+        "what it gets wrong is where the superpixels cross the depth edges"
+        + (", so no estimate that gives each superpixel of this segmentation one depth reaches the NADEC bars. "
+           if oracle_nadec > 0.4 * bic and oracle_nadec >= best_cmp_nadec else ". ")
+        + "Per scene:",
         "",
         "| scene | " + " | ".join(names) + " |",
         "|" + "---|" * (len(names) + 1),
@@ -477,6 +501,7 @@ def main(argv=None) -> int:
         "| GT flying % | " + " | ".join(f"{100 * fl[n][1]:.1f}" for n in names) + " |",
         "| GT + noise (default's smooth RMSE) flying % | " + " | ".join(f"{100 * fl[n][2]:.1f}" for n in names) + " |",
         "| GT + noise orphan % | " + " | ".join(f"{100 * fl[n][3]:.2f}" for n in names) + " |",
+        "| superpixel oracle NADEC % | " + " | ".join(f"{100 * fl[n][4]:.2f}" for n in names) + " |",
         "",
         "## Quality: every method, and each extension alone on top of the paper",
         "",
