@@ -135,6 +135,47 @@ def validate_positive(value, name: str, where: str) -> float:
     return v
 
 
+def validate_fraction(value, name: str, where: str) -> float:
+    """A number in [0, 1] (bool refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) \
+            or not 0.0 <= float(value) <= 1.0:
+        raise ParameterError(f"{where}: {name} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def validate_nonneg(value, name: str, where: str) -> float:
+    """A finite number >= 0 (bool refused)."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ParameterError(f"{where}: {name} must be a number >= 0, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{where}: {name} must be a number >= 0, got {value!r}") from None
+    if not np.isfinite(v) or v < 0.0:
+        raise ParameterError(f"{where}: {name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def validate_lab(lab, img: np.ndarray, where: str, *, check_finite: bool = True) -> np.ndarray:
+    """The L*a*b* image of ``img``: converted here when ``lab`` is None, else the caller's, checked.
+
+    Returns a C-contiguous float32 (H, W, 3) array. ``check_finite=False`` leaves the NaN/inf
+    test to the caller (SLIC and SEEDS do it on their own work arrays, for free).
+    """
+    if lab is None:
+        return image_to_lab(img)
+    arr = np.asarray(lab)
+    if arr.shape != img.shape or not np.issubdtype(arr.dtype, np.floating):
+        raise ParameterError(
+            f"{where}: lab must be a float (H, W, 3) array of the image's shape "
+            f"{img.shape}, got {arr.dtype} {arr.shape}"
+        )
+    arr = np.ascontiguousarray(arr, dtype=np.float32)
+    if check_finite and not all_finite(arr):
+        raise ParameterError(f"{where}: lab must be finite, found NaN/inf values")
+    return arr
+
+
 # --------------------------------------------------------------------------------------
 # labels
 # --------------------------------------------------------------------------------------

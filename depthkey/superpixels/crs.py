@@ -37,10 +37,13 @@ import math
 import numba
 import numpy as np
 
-from depthkey.superpixels._common import validate_image, validate_int, validate_n_segments
-
-# shared argument checks of the two graph / MRF methods (ERS and CRS)
-from depthkey.superpixels.ers import _validate_nonneg, _validated_lab
+from depthkey.superpixels._common import (
+    validate_image,
+    validate_int,
+    validate_lab,
+    validate_n_segments,
+    validate_nonneg,
+)
 
 __all__ = ["crs"]
 
@@ -373,11 +376,11 @@ def crs(image, *, n_segments: int = 2000, compactness: float = 0.005,
     img = validate_image(image, where)
     h, w, _ = img.shape
     k = validate_n_segments(n_segments, img.shape, where)
-    kappa = _validate_nonneg(compactness, "compactness", where)
+    kappa = validate_nonneg(compactness, "compactness", where)
     n_iter = validate_int(iterations, "iterations", where, minimum=1)
-    beta = _validate_nonneg(clique_cost, "clique_cost", where)
+    beta = validate_nonneg(clique_cost, "clique_cost", where)
     validate_int(seed, "seed", where)
-    lab_img = _validated_lab(lab, img, where)
+    lab_img = validate_lab(lab, img, where)
 
     ny, nx = _grid(h, w, k)
     lp = np.full((h + 2, w + 2), -1, dtype=np.int32)

@@ -80,10 +80,11 @@ from numba import prange
 
 from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
-    image_to_lab,
     validate_image,
     validate_int,
+    validate_lab,
     validate_n_segments,
+    validate_nonneg,
     validate_positive,
 )
 
@@ -945,7 +946,7 @@ def ers(image, *, n_segments: int = 2000, balance: float = 0.5, sigma: float = 5
     h, w, _ = img.shape
     n_pix = h * w
     k = validate_n_segments(n_segments, img.shape, where)
-    lam = _validate_nonneg(balance, "balance", where)
+    lam = validate_nonneg(balance, "balance", where)
     sig = validate_positive(sigma, "sigma", where)
     if isinstance(connectivity, (bool, np.bool_)) or connectivity not in (4, 8):
         raise ParameterError(f"{where}: connectivity must be 4 or 8, got {connectivity!r}")
@@ -959,7 +960,7 @@ def ers(image, *, n_segments: int = 2000, balance: float = 0.5, sigma: float = 5
     if compactness is not None:
         validate_positive(compactness, "compactness", where)
     validate_int(seed, "seed", where)
-    lab_img = _validated_lab(lab, img, where)
+    lab_img = validate_lab(lab, img, where)
 
     n_dir = 4 if connectivity == 8 else 2
     wt, loop, floop, max_er = _build_graph(lab_img, sig, n_dir)
@@ -997,33 +998,3 @@ def ers(image, *, n_segments: int = 2000, balance: float = 0.5, sigma: float = 5
     if n_dir == 4:
         labels = _fix_fragments(labels, m, wt, n_dir)
     return labels
-
-
-def _validate_nonneg(value, name: str, where: str) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise ParameterError(f"{where}: {name} must be a number >= 0, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{where}: {name} must be a number >= 0, got {value!r}"
-        ) from None
-    if not math.isfinite(v) or v < 0.0:
-        raise ParameterError(f"{where}: {name} must be a finite number >= 0, got {value!r}")
-    return v
-
-
-def _validated_lab(lab, img: np.ndarray, where: str) -> np.ndarray:
-    """The L*a*b* image: converted from ``img`` or the caller's, checked."""
-    if lab is None:
-        return image_to_lab(img)
-    arr = np.asarray(lab)
-    if arr.shape != img.shape or not np.issubdtype(arr.dtype, np.floating):
-        raise ParameterError(
-            f"{where}: lab must be a float (H, W, 3) array of the image's shape "
-            f"{img.shape}, got {arr.dtype} {arr.shape}"
-        )
-    arr = np.ascontiguousarray(arr, dtype=np.float32)
-    if not np.isfinite(arr).all():
-        raise ParameterError(f"{where}: lab must be finite, found NaN/inf values")
-    return arr

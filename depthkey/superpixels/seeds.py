@@ -29,12 +29,13 @@ import numpy as np
 from depthkey.errors import MissingDependencyError, ParameterError
 from depthkey.superpixels._common import (
     connectivity_in_place,
-    image_to_lab,
     label_range,
     relabel_sequential,
     validate_image,
     validate_int,
     validate_n_segments,
+    validate_fraction,
+    validate_lab,
     validate_positive,
 )
 
@@ -271,30 +272,13 @@ def seeds(image, *, n_segments: int = 2000, compactness=None, num_levels=None,
     iterations = validate_int(iterations, "iterations", where, minimum=0)
     if not isinstance(double_step, (bool, np.bool_)):
         raise ParameterError(f"{where}: double_step must be a bool, got {double_step!r}")
-    if isinstance(min_size_factor, bool) or not isinstance(min_size_factor, (int, float)) \
-            or not 0.0 <= float(min_size_factor) <= 1.0:
-        raise ParameterError(
-            f"{where}: min_size_factor must be a number in [0, 1], got {min_size_factor!r}"
-        )
+    min_size_factor = validate_fraction(min_size_factor, "min_size_factor", where)
     validate_int(seed, "seed", where)
     if tiles is None:
         tiles = min(numba.get_num_threads(), 4) if (h >= 256 and n_segments >= 400) else 1
     tiles = validate_int(tiles, "tiles", where, minimum=1)
     tiles = min(tiles, max(1, h // 64))  # bands of at least 64 rows
-    if lab is None:
-        lab_img = image_to_lab(img)
-    else:
-        lab_img = np.asarray(lab)
-        if lab_img.shape != img.shape:
-            raise ParameterError(
-                f"{where}: lab must have the image's shape {img.shape}, got {lab_img.shape}"
-            )
-        if not np.issubdtype(lab_img.dtype, np.floating):
-            raise ParameterError(
-                f"{where} (lab): image must be a floating-point (scene-linear float32) "
-                f"array, got dtype {lab_img.dtype}"
-            )
-        lab_img = np.ascontiguousarray(lab_img, dtype=np.float32)
+    lab_img = validate_lab(lab, img, where, check_finite=False)  # finiteness: below, on the work arrays
 
     unit, n_bad = _lab_to_unit(lab_img)  # (finiteness of lab checked on the way)
     if n_bad:

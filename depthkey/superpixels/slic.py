@@ -41,13 +41,13 @@ import numpy as np
 from numba import prange
 
 from depthkey._finite import all_finite
-from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
     connectivity_in_place,
-    image_to_lab,
     validate_image,
     validate_int,
     validate_n_segments,
+    validate_fraction,
+    validate_lab,
     validate_positive,
 )
 
@@ -477,27 +477,9 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     n_segments = validate_n_segments(n_segments, img.shape, where)
     m = validate_positive(compactness, "compactness", where)
     max_num_iter = validate_int(max_num_iter, "max_num_iter", where, minimum=1)
-    if isinstance(min_size_factor, bool) or not isinstance(min_size_factor, (int, float)) \
-            or not 0.0 <= float(min_size_factor) <= 1.0:
-        raise ParameterError(
-            f"{where}: min_size_factor must be a number in [0, 1], got {min_size_factor!r}"
-        )
+    min_size_factor = validate_fraction(min_size_factor, "min_size_factor", where)
     validate_int(seed, "seed", where)
-    if lab is None:
-        lab_img = image_to_lab(img)
-    else:
-        lab_img = np.asarray(lab)
-        if lab_img.shape != img.shape:
-            raise ParameterError(
-                f"{where}: lab must have the image's shape {img.shape}, got {lab_img.shape}"
-            )
-        if not np.issubdtype(lab_img.dtype, np.floating):
-            raise ParameterError(
-                f"{where} (lab): image must be a floating-point (scene-linear float32) "
-                f"array, got dtype {lab_img.dtype}"
-            )
-        # finiteness: checked on the prefix sums, below
-        lab_img = np.ascontiguousarray(lab_img, dtype=np.float32)
+    lab_img = validate_lab(lab, img, where, check_finite=False)  # finiteness: below, on the work arrays
 
     ny, nx = _grid(h, w, n_segments)
     k = ny * nx
