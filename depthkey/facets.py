@@ -151,10 +151,24 @@ def estimate_noise(depth) -> float:
 # kernels
 
 
-@njit(cache=True)
-def _tol(z, k_sigma, t_min):
+@njit(cache=True, inline="always")
+def noise_tolerance(z, k_sigma, t_min):
+    """The noise tolerance at depth ``z``: ``k_sigma * z``, at least ``t_min`` (metres)."""
     t = k_sigma * z
     return t if t > t_min else t_min
+
+
+@njit(cache=True, inline="always")
+def axis_offset(ax):
+    """The step ``(di, dj)`` along axis ``ax`` of the four through a sample: horizontal,
+    vertical and the two diagonals (``ax`` = 0..3)."""
+    if ax == 0:
+        return 0, 1
+    if ax == 1:
+        return 1, 0
+    if ax == 2:
+        return 1, 1
+    return 1, -1
 
 
 @njit(cache=True)
@@ -256,7 +270,7 @@ def _grow(z, valid, owner, i0, i1, j0, j1, a, b, c, seeds_i, seeds_j, n_seeds, k
             if mark[a2, b2] == stamp or not valid[a2, b2] or owner[a2, b2] >= 0:
                 continue
             zn = z[a2, b2]
-            t = factor * _tol(zn, k_sigma, t_min)
+            t = factor * noise_tolerance(zn, k_sigma, t_min)
             pn = a + b * b2 + c * a2
             if abs(zn - pn) > t:
                 continue
@@ -357,7 +371,7 @@ def _facets_kernel(z, cell, k_sigma, t_min, alpha, n_seeds, expansion, seed):
             nc = 0
             for i in range(i0, i1):
                 for j in range(j0, j1):
-                    if valid[i, j] and abs(zz[i, j] - mean[i, j]) <= _tol(zz[i, j], k_sigma, t_min):
+                    if valid[i, j] and abs(zz[i, j] - mean[i, j]) <= noise_tolerance(zz[i, j], k_sigma, t_min):
                         ci[nc] = i
                         cj[nc] = j
                         nc += 1
@@ -473,17 +487,10 @@ def _axis_kernel(z, ignore, k_sigma, t_min, continuation, spikes):
             zc = z[i, j]
             if zc != zc:
                 continue
-            t = _tol(zc, k_sigma, t_min)
+            t = noise_tolerance(zc, k_sigma, t_min)
             ct = continuation * t
             for ax in range(4):
-                if ax == 0:
-                    di, dj = 0, 1
-                elif ax == 1:
-                    di, dj = 1, 0
-                elif ax == 2:
-                    di, dj = 1, 1
-                else:
-                    di, dj = 1, -1
+                di, dj = axis_offset(ax)
                 a1, b1 = i - di, j - dj
                 a2, b2 = i + di, j + dj
                 if a1 < 0 or a1 >= h or b1 < 0 or b1 >= w or a2 < 0 or a2 >= h or b2 < 0 or b2 >= w:

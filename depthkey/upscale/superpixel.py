@@ -97,6 +97,7 @@ import numpy as np
 from numba import njit, prange
 
 from depthkey.errors import ParameterError
+from depthkey.facets import axis_offset, noise_tolerance
 
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample
 
@@ -720,12 +721,6 @@ def _ensembles(runs, W, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, b
 
 
 @njit(cache=True, inline="always")
-def _tol(z, k_sigma, t_min):
-    t = k_sigma * z
-    return t if t > t_min else t_min
-
-
-@njit(cache=True, inline="always")
 def _bin(v, lo, scale, bins):
     b = int((v - lo) * scale)
     if b >= bins:
@@ -937,7 +932,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
             if not refine:
                 # the paper: the mean of the modal histogram bin of the own votes
                 m, wm = _mode(val, wgt, use, k_own, lo, scale, bins, hist)
-                t = max(_tol(m, k_sigma, _MIN_TOL), half_bin)
+                t = max(noise_tolerance(m, k_sigma, _MIN_TOL), half_bin)
             else:
                 # the own vote with the most support within the tolerance (a Parzen-window
                 # mode), the neighbours' modes adding support to the own votes they agree with
@@ -945,7 +940,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                 m = val[0]
                 wm = 0.0
                 for e in range(k_own):
-                    te = max(_tol(val[e], k_sigma, _MIN_TOL), half_bin)
+                    te = max(noise_tolerance(val[e], k_sigma, _MIN_TOL), half_bin)
                     so = 0.0
                     sn = 0.0
                     for e2 in range(k):
@@ -959,7 +954,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                         best_s = sc
                         m = val[e]
                         wm = so
-                t = max(_tol(m, k_sigma, _MIN_TOL), half_bin)
+                t = max(noise_tolerance(m, k_sigma, _MIN_TOL), half_bin)
                 # mean shift to the density peak (window: the tolerance) of the own votes and
                 # the neighbours' modes (weighted relative to the own vote)
                 for it in range(4):
@@ -973,7 +968,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                     if ws <= 0.0:
                         break
                     m_new = acc / ws
-                    t = max(_tol(m_new, k_sigma, _MIN_TOL), half_bin)
+                    t = max(noise_tolerance(m_new, k_sigma, _MIN_TOL), half_bin)
                     done = abs(m_new - m) < 1e-5
                     m = m_new
                     if done:
@@ -1058,7 +1053,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                     n_own = 0
                     for e in range(k):
                         pz = a + b * ex[e] + c * ey[e]
-                        te = _tol(pz, k_sigma, _MIN_TOL)
+                        te = noise_tolerance(pz, k_sigma, _MIN_TOL)
                         res = abs(val[e] - pz)
                         if tukey > 0.0:
                             uu = res / (tukey * te)
@@ -1099,7 +1094,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
                 zhi = -np.inf
                 for e in range(k):
                     pz = a + b * ex[e] + c * ey[e]
-                    if abs(val[e] - pz) <= _tol(pz, k_sigma, _MIN_TOL):
+                    if abs(val[e] - pz) <= noise_tolerance(pz, k_sigma, _MIN_TOL):
                         zlo = min(zlo, pz)
                         zhi = max(zhi, pz)
                 if zlo > zhi:
@@ -1133,7 +1128,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
             if split:
                 mb, wb = _mode(val, wgt, use, k_own, lo, scale, bins, hist)
                 if wb > 0.0:
-                    tb = _tol(mb, k_sigma, _MIN_TOL)
+                    tb = noise_tolerance(mb, k_sigma, _MIN_TOL)
                     acc = 0.0
                     ws2 = 0.0
                     for e in range(k_own):
@@ -1340,8 +1335,8 @@ def _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, 
         npx = count[lab]
         ma = model[lab, 0]
         mb = m2[lab]
-        ta = _tol(ma, k_sigma, _MIN_TOL)
-        tb = _tol(mb, k_sigma, _MIN_TOL)
+        ta = noise_tolerance(ma, k_sigma, _MIN_TOL)
+        tb = noise_tolerance(mb, k_sigma, _MIN_TOL)
         cls = np.empty(npx, np.int8)
         feat = np.empty((npx, 5), np.float64)
         pos = np.empty((npx, 2), np.int64)
@@ -1456,17 +1451,10 @@ def _interior(z, k_sigma, c):  # pragma: no cover - numba
             zc = z[i, j]
             if zc != zc:
                 continue
-            t = c * _tol(zc, k_sigma, _MIN_TOL)
+            t = c * noise_tolerance(zc, k_sigma, _MIN_TOL)
             ok = True
             for ax in range(4):
-                if ax == 0:
-                    di, dj = 0, 1
-                elif ax == 1:
-                    di, dj = 1, 0
-                elif ax == 2:
-                    di, dj = 1, 1
-                else:
-                    di, dj = 1, -1
+                di, dj = axis_offset(ax)
                 a1, b1, a2, b2 = i - di, j - dj, i + di, j + dj
                 if a1 < 0 or a1 >= h or b1 < 0 or b1 >= w or a2 < 0 or a2 >= h or b2 < 0 or b2 >= w:
                     continue
