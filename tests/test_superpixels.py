@@ -452,6 +452,27 @@ def test_slic_connectivity_from_prefix_sums_matches_public_helper():
     assert same_partition(slic_mod.slic(img, n_segments=150), expected)
 
 
+def test_slic_without_connectivity_is_the_raw_assignment():
+    # enforce_connectivity=False returns the k-means labels as they are: the connectivity
+    # step applied to them gives slic()'s default result
+    from depthkey.superpixels import slic as slic_mod
+
+    img = textured(90, 120, seed=8)
+    lab = image_to_lab(img)
+    h, w = lab.shape[:2]
+    ny, nx = slic_mod._grid(h, w, 150)
+    raw = slic_mod.slic(img, n_segments=150, enforce_connectivity=False)
+    assert raw.dtype == np.int32 and raw.shape == (h, w)
+    assert 0 <= raw.min() and raw.max() < ny * nx
+    min_size = int(0.5 * h * w / (ny * nx))
+    assert same_partition(enforce_connectivity(raw, min_size=min_size, image=lab),
+                          slic_mod.slic(img, n_segments=150))
+    # the raw assignment has fragments that the default merges: the two differ
+    assert not same_partition(raw, slic_mod.slic(img, n_segments=150))
+    with pytest.raises(ParameterError, match="enforce_connectivity"):
+        slic_mod.slic(img, n_segments=150, enforce_connectivity=1)
+
+
 def same_partition(a, b):
     """True if the label maps ``a`` and ``b`` cut the image into the same segments."""
     pairs = np.unique(np.stack([a.ravel().astype(np.int64), b.ravel().astype(np.int64)]),

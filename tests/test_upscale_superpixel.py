@@ -218,6 +218,17 @@ def test_preview_setting():
     assert _edge_error(d, 101).max() <= 2
     d3 = upscale(rgb[:-1, :-3], tof, method="superpixel", scale=2, iterations=2)  # odd sizes
     assert d3.shape == rgb[:-1, :-3].shape[:2] and np.isfinite(d3).all()
+    # the preview skips SLIC's connectivity step; connected=True brings it back
+    from depthkey.superpixels.slic import slic
+
+    d_c, lab_c = upscale(rgb, tof, method="superpixel", preview=True, connected=True, return_labels=True)
+    _, lab_p = upscale(rgb, tof, method="superpixel", preview=True, return_labels=True)
+    small, lab_small = fast_lab(rgb, scale=2)
+    raw = slic(small, n_segments=tof.size, lab=lab_small, max_num_iter=1, enforce_connectivity=False)
+    assert np.array_equal(lab_p, np.repeat(np.repeat(raw, 2, 0), 2, 1)[: rgb.shape[0], : rgb.shape[1]])
+    assert not _in_between(d_c, 0.15).any()
+    with pytest.raises(ParameterError, match="connected"):
+        upscale(rgb, tof, method="superpixel", connected="no")
 
 
 def test_inputs_not_modified_and_outputs_typed():

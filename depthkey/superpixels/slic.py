@@ -41,6 +41,7 @@ import numpy as np
 from numba import prange
 
 from depthkey._finite import all_finite
+from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
     connectivity_in_place,
     validate_image,
@@ -399,7 +400,7 @@ def _work_arrays(h, w):
 
 def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
          max_num_iter: int = 10, min_size_factor: float = 0.5, seed: int = 0,
-         lab=None) -> np.ndarray:
+         lab=None, enforce_connectivity: bool = True) -> np.ndarray:
     """SLIC superpixels of a scene-linear RGB image (numba, parallel).
 
     Parameters
@@ -426,11 +427,15 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     lab : (H, W, 3) float ndarray, optional
         ``depthkey.color.rgb_to_lab(image)``, if the caller already has it (skips the
         conversion; not checked against ``image`` beyond its shape). Not modified.
+    enforce_connectivity : bool, optional
+        Run the connectivity step (default True, as in scikit-image). With False the labels
+        are the k-means assignment as it is: a label may have several fragments, and labels
+        of seeds that won no pixel are absent (the values stay below the seed count).
 
     Returns
     -------
     labels : (H, W) int32 ndarray
-        Labels ``0..n-1``; each label is one 4-connected region.
+        Labels ``0..n-1``; each label is one 4-connected region (``enforce_connectivity``).
 
     Raises
     ------
@@ -478,6 +483,8 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     m = validate_positive(compactness, "compactness", where)
     max_num_iter = validate_int(max_num_iter, "max_num_iter", where, minimum=1)
     min_size_factor = validate_fraction(min_size_factor, "min_size_factor", where)
+    if not isinstance(enforce_connectivity, (bool, np.bool_)):
+        raise ParameterError(f"{where}: enforce_connectivity must be a bool, got {enforce_connectivity!r}")
     validate_int(seed, "seed", where)
     lab_img = validate_lab(lab, img, where, check_finite=False)  # finiteness: below, on the work arrays
 
@@ -497,5 +504,6 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
         _slic_iterate(ny, nx, (m / step) ** 2, max_num_iter, lp, ap, bp, pref, labels)
     # connectivity step (_common.enforce_connectivity, fed SLIC's prefix sums so that a
     # fragment's mean colour costs O(1) per run); painted in place
-    connectivity_in_place(labels, int(float(min_size_factor) * h * w / k), pref, True)
+    if enforce_connectivity:
+        connectivity_in_place(labels, int(float(min_size_factor) * h * w / k), pref, True)
     return labels

@@ -129,11 +129,11 @@ ITERATIONS = {"slic": 5}
 
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0)
 
-#: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration, planes
-#: fitted to the superpixel's own sample box only (no ring of support samples). Mean NADEC
-#: on the benchmark's primary scenes 5 % above the full setting (13 % on the re-simulated
-#: noise seeds 11, 12); ``benchmarks/bench_superpixel_upscale.py``.
-PREVIEW = dict(scale=2, iterations=1, support=0)
+#: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
+#: connectivity step (the estimate does not need connected superpixels), planes fitted to the
+#: superpixel's own sample box only (no ring of support samples). Its NADEC against the full
+#: setting: ``benchmarks/results/superpixel_upscale.md``.
+PREVIEW = dict(scale=2, iterations=1, support=0, connected=False)
 
 _OK, _BIMODAL, _NOVOTE = 0, 1, 2
 _MIN_TOL = 0.002  # metres: the smallest noise tolerance
@@ -1485,7 +1485,7 @@ def _bool(name, value):
     return bool(value)
 
 
-def _segment(rgb, segmentation, n, compactness, seed, scale, iterations):
+def _segment(rgb, segmentation, n, compactness, seed, scale, iterations, connected=True):
     """Segment ``rgb`` at 1/scale resolution; returns the labels and the L*a*b* at that resolution."""
     from depthkey.superpixels import SUPERPIXEL_METHODS, segment
 
@@ -1502,6 +1502,8 @@ def _segment(rgb, segmentation, n, compactness, seed, scale, iterations):
             extra["max_num_iter"] = iterations
         elif name in ("crs", "seeds"):
             extra["iterations"] = iterations
+    if name == "slic" and not connected:
+        extra["enforce_connectivity"] = False
     n = max(1, min(int(n), small.shape[0] * small.shape[1]))
     lab_small = segment(small, method=name, n_segments=n, compactness=compactness, seed=seed, lab=lab, **extra)
     return np.ascontiguousarray(lab_small, dtype=np.int32), lab
@@ -1536,6 +1538,7 @@ def superpixel(
     graph_iterations: int = 2,
     preview: bool = False,
     scale: int | None = None,
+    connected: bool | None = None,
     iterations: int | None = None,
     return_labels: bool = False,
     return_confidence: bool = False,
@@ -1611,10 +1614,15 @@ def superpixel(
     graph_iterations : int
         ``surface="graph"``: smoothing steps of the modes before the planes (0-100). Default 2.
     preview : bool
-        Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration,
-        no support ring), unless ``scale`` / ``iterations`` / ``support`` are given.
+        Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
+        without the connectivity step, no support ring), unless ``scale`` / ``iterations`` /
+        ``support`` / ``connected`` are given.
     scale : int, optional
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
+    connected : bool, optional
+        SLIC: run its connectivity step, so that every superpixel is one 4-connected region
+        (``enforce_connectivity``); default True (False with ``preview``, about 4 ms less at
+        1080p for the same quality). The other engines always return connected superpixels.
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
         default :data:`ITERATIONS` (SLIC: 5), else the engine's (1 with ``preview``).
@@ -1674,6 +1682,9 @@ def superpixel(
     if scale is None:
         scale = PREVIEW["scale"] if preview else 1
     scale = int(check_number("scale", scale, low=1, high=8, integer=True))
+    if connected is None:
+        connected = PREVIEW["connected"] if preview else True
+    connected = _bool("connected", connected)
     if iterations is None and preview:
         iterations = PREVIEW["iterations"]
     elif iterations is None and labels is None:
@@ -1692,7 +1703,7 @@ def superpixel(
     lab_img, ws = None, 1
     if labels is None:
         n = int(check_number("n_segments", n_segments, low=1, integer=True)) if n_segments is not None else h * w
-        labels, lab_img = _segment(rgb, segmentation, n, compactness, seed, scale, iterations)
+        labels, lab_img = _segment(rgb, segmentation, n, compactness, seed, scale, iterations, connected)
         ws = scale
         if votes == "base" and ws > 1:  # base votes are per output pixel
             labels, ws = _upsample_labels(labels, ws, H, W), 1
