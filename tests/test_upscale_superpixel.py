@@ -349,3 +349,27 @@ def test_ensemble_tent_weights_sum_to_pixel_counts():
                 for e in range(e_start[k], e_start[k + 1]):
                     i, j = divmod(smp[e], w)
                     assert wgt[e] == ((labels == k) & (iy[:, None] == i) & (ix[None, :] == j)).sum()
+
+
+@pytest.mark.parametrize(
+    "kwargs, crop",
+    [
+        ({}, False),  # full resolution Lab
+        ({"preview": True}, False),  # 2x2 blocks
+        ({"preview": True}, True),  # odd sizes: the general block path
+        ({"labels": "given"}, False),  # the caller's labels, Lab for the colour terms
+        ({"labels": "given", **PAPER}, False),  # the caller's labels, no colour read at all
+    ],
+)
+def test_non_finite_rgb_is_one_clear_error_on_every_path(kwargs, crop):
+    rgb, tof, _ = _offset_step(noise=0.0)
+    if crop:
+        rgb = rgb[:-1, :-3]
+    rgb = rgb.copy()
+    rgb[7, 9, 1] = np.nan
+    rgb[-1, -1, 2] = np.inf
+    kw = dict(kwargs)
+    if kw.get("labels") == "given":
+        kw["labels"] = np.arange(rgb.shape[0] * rgb.shape[1], dtype=np.int32).reshape(rgb.shape[:2]) // 97
+    with pytest.raises(ParameterError, match=r"^rgb: expected finite values, found 2 NaN/inf values$"):
+        upscale(rgb, tof, method="superpixel", **kw)

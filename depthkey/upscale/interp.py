@@ -47,7 +47,13 @@ HOLE_RADIUS = 4
 # validation
 
 
-def check_inputs(rgb, depth):
+def rgb_not_finite(rgb) -> ParameterError:
+    """The error for an ``rgb`` with NaN/inf values (counted here)."""
+    n = int(rgb.size - np.count_nonzero(np.isfinite(rgb)))
+    return ParameterError(f"rgb: expected finite values, found {n} NaN/inf values")
+
+
+def check_inputs(rgb, depth, *, finite_rgb: bool = True):
     """Validate an ``(rgb, depth)`` pair and return float32 copies-or-views of both.
 
     Parameters
@@ -56,6 +62,9 @@ def check_inputs(rgb, depth):
         Scene-linear Rec.709 image.
     depth : array_like, (h, w) float
         Registered low-res depth in metres, NaN = invalid.
+    finite_rgb : bool
+        Check that ``rgb`` is finite (default). A caller that reads every value anyway
+        passes False and raises :func:`rgb_not_finite` itself (one pass less over the frame).
 
     Returns
     -------
@@ -100,9 +109,8 @@ def check_inputs(rgb, depth):
         )
     rgb = rgb.astype(np.float32, copy=False)
     depth = depth.astype(np.float32, copy=False)
-    if not all_finite(rgb):  # parallel; the count only on failure
-        n = int(rgb.size - np.count_nonzero(np.isfinite(rgb)))
-        raise ParameterError(f"rgb: expected finite values, found {n} NaN/inf values")
+    if finite_rgb and not all_finite(rgb):  # parallel; the count only on failure
+        raise rgb_not_finite(rgb)
     if np.isinf(depth).any():
         raise ParameterError("depth: expected finite metres or NaN (invalid), found inf values")
     if np.isnan(depth).all():

@@ -96,10 +96,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from depthkey._finite import all_finite
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample
+from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
 __all__ = [
     "PAPER",
@@ -182,17 +183,28 @@ def _to_lab(r, g, b, m, lut, lab, y, x):
     lab[y, x, 2] = np.float32(200.0) * (fy - fz)
 
 
+@njit(cache=True, inline="always")
+def _not_finite(u):
+    """The float32 of bit pattern ``u`` is NaN or +-inf (exponent all ones): an integer
+    test, which fast-math cannot fold away."""
+    return (u & np.uint32(0x7F800000)) == np.uint32(0x7F800000)
+
+
 @njit(cache=True, parallel=True, fastmath=True)
-def _lab_kernel(rgb, m, lut, lab):  # pragma: no cover - numba
+def _lab_kernel(rgb, bits, m, lut, lab, bad):  # pragma: no cover - numba
     H, W, _ = rgb.shape
     for y in prange(H):
         for x in range(W):
+            if _not_finite(bits[y, x, 0]) or _not_finite(bits[y, x, 1]) or _not_finite(bits[y, x, 2]):
+                bad[y] = True  # never converted: the caller raises
+                continue
             _to_lab(rgb[y, x, 0], rgb[y, x, 1], rgb[y, x, 2], m, lut, lab, y, x)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _lab_down_kernel(rgb, s, m, lut, small, lab):  # pragma: no cover - numba
-    """Box-downsample ``rgb`` by ``s`` into ``small`` and convert it to L*a*b* ``lab``."""
+def _lab_down_kernel(rgb, bits, s, m, lut, small, lab, bad):  # pragma: no cover - numba
+    """Box-downsample ``rgb`` by ``s`` into ``small`` and convert it to L*a*b* ``lab``; a
+    block with a NaN/inf value is flagged in ``bad`` (per output row) and not converted."""
     H, W, _ = rgb.shape
     h, w, _ = lab.shape
     if s == 2 and H % 2 == 0 and W % 2 == 0:
@@ -201,6 +213,13 @@ def _lab_down_kernel(rgb, s, m, lut, small, lab):  # pragma: no cover - numba
             y0 = 2 * y
             for x in range(w):
                 x0 = 2 * x
+                nf = False
+                for c in range(3):
+                    nf = nf or _not_finite(bits[y0, x0, c]) or _not_finite(bits[y0, x0 + 1, c]) \
+                        or _not_finite(bits[y0 + 1, x0, c]) or _not_finite(bits[y0 + 1, x0 + 1, c])
+                if nf:
+                    bad[y] = True
+                    continue
                 r = q * (rgb[y0, x0, 0] + rgb[y0, x0 + 1, 0] + rgb[y0 + 1, x0, 0] + rgb[y0 + 1, x0 + 1, 0])
                 g = q * (rgb[y0, x0, 1] + rgb[y0, x0 + 1, 1] + rgb[y0 + 1, x0, 1] + rgb[y0 + 1, x0 + 1, 1])
                 b = q * (rgb[y0, x0, 2] + rgb[y0, x0 + 1, 2] + rgb[y0 + 1, x0, 2] + rgb[y0 + 1, x0 + 1, 2])
@@ -215,12 +234,18 @@ def _lab_down_kernel(rgb, s, m, lut, small, lab):  # pragma: no cover - numba
             g = np.float32(0.0)
             b = np.float32(0.0)
             n = 0
+            nf = False
             for yy in range(y * s, min(H, y * s + s)):
                 for xx in range(x * s, min(W, x * s + s)):
+                    nf = nf or _not_finite(bits[yy, xx, 0]) or _not_finite(bits[yy, xx, 1]) \
+                        or _not_finite(bits[yy, xx, 2])
                     r += rgb[yy, xx, 0]
                     g += rgb[yy, xx, 1]
                     b += rgb[yy, xx, 2]
                     n += 1
+            if nf:
+                bad[y] = True
+                continue
             inv = np.float32(1.0) / np.float32(n)
             r *= inv
             g *= inv
@@ -241,7 +266,7 @@ def fast_lab(rgb, *, scale: int = 1):
     Parameters
     ----------
     rgb : (H, W, 3) float32
-        Scene-linear Rec.709 RGB (finite).
+        Scene-linear Rec.709 RGB.
     scale : int
         Box-downsampling factor applied before the conversion (1 = none).
 
@@ -251,18 +276,29 @@ def fast_lab(rgb, *, scale: int = 1):
         The downsampled RGB (``rgb`` itself when ``scale == 1``).
     lab : same shape, float32
         L*, a*, b*.
+
+    Raises
+    ------
+    ParameterError
+        ``rgb`` has NaN/inf values (found on the way: the values are read anyway).
     """
     rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    bits = rgb.view(np.uint32)
     H, W = rgb.shape[:2]
     s = int(scale)
     if s == 1:
         lab = np.empty((H, W, 3), np.float32)
-        _lab_kernel(rgb, _M709_N, _LUT, lab)
-        return rgb, lab
-    h, w = -(-H // s), -(-W // s)
-    small = np.empty((h, w, 3), np.float32)
-    lab = np.empty((h, w, 3), np.float32)
-    _lab_down_kernel(rgb, s, _M709_N, _LUT, small, lab)
+        bad = np.zeros(H, np.bool_)
+        _lab_kernel(rgb, bits, _M709_N, _LUT, lab, bad)
+        small = rgb
+    else:
+        h, w = -(-H // s), -(-W // s)
+        small = np.empty((h, w, 3), np.float32)
+        lab = np.empty((h, w, 3), np.float32)
+        bad = np.zeros(h, np.bool_)
+        _lab_down_kernel(rgb, bits, s, _M709_N, _LUT, small, lab, bad)
+    if bad.any():
+        raise rgb_not_finite(rgb)
     return small, lab
 
 
@@ -1656,7 +1692,8 @@ def superpixel(
     """
     from depthkey.facets import estimate_noise, facet_superpixels, flying_pixels
 
-    rgb, depth = check_inputs(rgb, depth)
+    # rgb's finiteness: checked by fast_lab on its way through the frame, or below
+    rgb, depth = check_inputs(rgb, depth, finite_rgb=False)
     bins = int(check_number("bins", bins, low=2, high=65536, integer=True))
     hole_radius = int(check_number("hole_radius", hole_radius, low=0, integer=True))
     surface = _choice("surface", surface, SURFACES)
@@ -1724,7 +1761,9 @@ def superpixel(
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
-    if lab_img is None:
+    if lab_img is None:  # the caller's labels, no colour needed: rgb not read yet
+        if not all_finite(rgb):
+            raise rgb_not_finite(rgb)
         lab_img = np.zeros(labels.shape + (3,), np.float32)
     Hw, Ww = labels.shape
     xl = np.arange(Ww)
