@@ -213,13 +213,16 @@ def speed(rgb, grid, repeat):
     }
     _, lab = fast_lab(rgb)
     labels = segment(rgb, n_segments=n, lab=lab, max_num_iter=ITERATIONS["slic"])
+    small_h, lab_h = fast_lab(rgb, scale=PREVIEW["scale"])
     stages = {
         "L*a*b* (fast_lab, full res)": lambda: fast_lab(rgb),
         f"SLIC full res, {ITERATIONS['slic']} iterations (lab given)": lambda: segment(
             rgb, n_segments=n, lab=lab, max_num_iter=ITERATIONS["slic"]),
         "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels),
         f"L*a*b* 1/{PREVIEW['scale']} res (preview)": lambda: fast_lab(rgb, scale=PREVIEW["scale"]),
-        f"SLIC 1/{PREVIEW['scale']} res, {PREVIEW['iterations']} iteration(s) (preview)": lambda: _slic_half(rgb, n),
+        f"SLIC 1/{PREVIEW['scale']} res, {PREVIEW['iterations']} iteration(s)"
+        + ("" if PREVIEW["connected"] else ", no connectivity step") + " (preview, lab given)":
+            lambda: _slic_half(small_h, lab_h, n),
     }
     for fn in list(cases.values()) + list(stages.values()):
         fn()  # warm-up: numba compilation, caches
@@ -231,12 +234,13 @@ def speed(rgb, grid, repeat):
     return times
 
 
-def _slic_half(rgb, n):
+def _slic_half(small, lab, n):
+    """The preview's segmentation step alone: SLIC on the half-resolution L*a*b* as the
+    preview runs it (its iterations, its connectivity setting)."""
     from depthkey.superpixels import segment
-    from depthkey.upscale.superpixel import fast_lab
 
-    small, lab = fast_lab(rgb, scale=PREVIEW["scale"])
-    return segment(small, n_segments=n, lab=lab, max_num_iter=PREVIEW["iterations"])
+    return segment(small, n_segments=n, lab=lab, max_num_iter=PREVIEW["iterations"],
+                   enforce_connectivity=PREVIEW["connected"])
 
 
 MEMORY_CHILD = r"""

@@ -84,9 +84,10 @@ colour and adjacency of every superpixel, and the runs of equal labels), and the
 (the vote ensembles, the final per-pixel write) walk those runs instead of the pixels; every
 label is summed in raster order by one thread, so the results do not depend on the thread
 count. The rest is per superpixel (:func:`_estimate`) or at ToF resolution. ``preview=True``
-(:data:`PREVIEW`) segments at half resolution with one SLIC iteration, computes the superpixel
-statistics on that label map (one work pixel per 2x2 output pixels) and fits the planes to
-the superpixels' own samples only; the output is always at the full raster.
+(:data:`PREVIEW`) segments at half resolution with one SLIC iteration (no connectivity step),
+computes the superpixel statistics on that label map (one work pixel per 2x2 output pixels)
+and fits the planes to the superpixels' own samples only; the output is always at the full
+raster.
 """
 
 from __future__ import annotations
