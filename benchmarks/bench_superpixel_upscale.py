@@ -33,8 +33,8 @@ Writes ``benchmarks/results/superpixel_upscale.md`` and ``superpixel_upscale.png
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 5] [--seeds 11 12] [--quick]
-    .venv/bin/python benchmarks/bench_superpixel_upscale.py --speed-only [--repeat 5] [--out DIR]
+    .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 9] [--seeds 11 12] [--quick]
+    .venv/bin/python benchmarks/bench_superpixel_upscale.py --speed-only [--repeat 9] [--out DIR]
 """
 
 from __future__ import annotations
@@ -398,7 +398,7 @@ def main(argv=None) -> int:
     p.add_argument("--data", default=str(REPO.parent / "shared" / "data"))
     p.add_argument("--samples", default=str(REPO / "samples"))
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results"))
-    p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--repeat", type=int, default=9)
     p.add_argument("--seeds", type=int, nargs="*", default=[])
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no comparison methods but bicubic/gf2/fbs")
     p.add_argument("--speed-only", action="store_true",

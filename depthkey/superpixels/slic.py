@@ -398,8 +398,13 @@ def _work_arrays(h, w):
     return arrays
 
 
-def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
-         max_num_iter: int = 10, min_size_factor: float = 0.5, seed: int = 0,
+#: slic()'s defaults (scikit-image's), for callers of :func:`slic_lab`.
+DEFAULTS = dict(compactness=10.0, max_num_iter=10, min_size_factor=0.5)
+
+
+def slic(image, *, n_segments: int = 2000, compactness: float = DEFAULTS["compactness"],
+         max_num_iter: int = DEFAULTS["max_num_iter"], min_size_factor: float = DEFAULTS["min_size_factor"],
+         seed: int = 0,
          lab=None, enforce_connectivity: bool = True) -> np.ndarray:
     """SLIC superpixels of a scene-linear RGB image (numba, parallel).
 
@@ -488,6 +493,19 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     validate_int(seed, "seed", where)
     lab_img = validate_lab(lab, img, where, check_finite=False)  # finiteness: below, on the work arrays
 
+    return slic_lab(lab_img, n_segments, m, max_num_iter, min_size_factor, enforce_connectivity,
+                    check_finite=lab is not None, where=where)
+
+
+def slic_lab(lab_img, n_segments, compactness, max_num_iter, min_size_factor, enforce_connectivity,
+             *, check_finite=True, where="slic"):
+    """:func:`slic` on an L*a*b* image, its arguments already validated.
+
+    For callers that made ``lab_img`` themselves (C-contiguous float32, from a finite image:
+    ``check_finite=False`` skips the NaN/inf test) and checked the parameters; the result is
+    :func:`slic`'s.
+    """
+    h, w, _ = lab_img.shape
     ny, nx = _grid(h, w, n_segments)
     k = ny * nx
     step = math.sqrt(h * w / k)  # grid interval S
@@ -497,11 +515,11 @@ def slic(image, *, n_segments: int = 2000, compactness: float = 10.0,
     lp, ap, bp, pref = _work_arrays(h, w)
     with numba.parallel_chunksize(1):
         _planes(lab_img, lp, ap, bp, pref)
-        if lab is not None and not all_finite(pref[:, w]):
+        if check_finite and not all_finite(pref[:, w]):
             # a NaN / inf in a row makes the row's sum non-finite (so does an overflow
             # of absurd finite values): the exact check and its message
             validate_image(lab_img, f"{where} (lab)")
-        _slic_iterate(ny, nx, (m / step) ** 2, max_num_iter, lp, ap, bp, pref, labels)
+        _slic_iterate(ny, nx, (compactness / step) ** 2, max_num_iter, lp, ap, bp, pref, labels)
     # connectivity step (_common.enforce_connectivity, fed SLIC's prefix sums so that a
     # fragment's mean colour costs O(1) per run); painted in place
     if enforce_connectivity:

@@ -1533,15 +1533,18 @@ def _segment(rgb, segmentation, n, compactness, seed, scale, iterations, connect
     name = segmentation.lower()
     H, W = rgb.shape[:2]
     small, lab = fast_lab(rgb, scale=scale)
-    extra = {}
-    if iterations is not None:
-        if name == "slic":
-            extra["max_num_iter"] = iterations
-        elif name in ("crs", "seeds"):
-            extra["iterations"] = iterations
-    if name == "slic" and not connected:
-        extra["enforce_connectivity"] = False
     n = max(1, min(int(n), small.shape[0] * small.shape[1]))
+    if name == "slic":  # straight to the kernel: fast_lab made the L*a*b* of a checked, finite frame
+        from depthkey.superpixels._common import validate_positive
+        from depthkey.superpixels.slic import DEFAULTS, slic_lab
+
+        m = DEFAULTS["compactness"] if compactness is None else validate_positive(compactness, "compactness", "slic")
+        iters = DEFAULTS["max_num_iter"] if iterations is None else iterations
+        lab_small = slic_lab(lab, n, m, iters, DEFAULTS["min_size_factor"], connected, check_finite=False)
+        return lab_small, lab
+    extra = {}
+    if iterations is not None and name in ("crs", "seeds"):
+        extra["iterations"] = iterations
     lab_small = segment(small, method=name, n_segments=n, compactness=compactness, seed=seed, lab=lab, **extra)
     return np.ascontiguousarray(lab_small, dtype=np.int32), lab
 
