@@ -5,7 +5,11 @@ Stable API used by every module of :mod:`depthkey.superpixels`:
 - ``validate_image(image, where)`` -- check an ``(H, W, 3)`` finite float scene-linear
   image, return it as C-contiguous float32.
 - ``validate_n_segments(n, shape, where)``, ``validate_positive(value, name, where)``,
-  ``validate_int(value, name, where, *, minimum=None, maximum=None)`` -- scalar checks.
+  ``validate_int(value, name, where, *, minimum=None, maximum=None)``,
+  ``validate_nonneg(value, name, where)``, ``validate_fraction(value, name, where)`` -- scalar
+  checks.
+- ``validate_lab(lab, img, where, *, check_finite=True)`` -- the caller's L*a*b* image
+  (or one converted from ``img``), checked, as C-contiguous float32.
 - ``enforce_connectivity(labels, *, min_size, image=None, out=None)`` -- every label one
   4-connected region, fragments below ``min_size`` merged into the most similar
   neighbour, output int32 ``0..n-1`` (numba).
@@ -37,6 +41,9 @@ __all__ = [
     "validate_n_segments",
     "validate_positive",
     "validate_int",
+    "validate_nonneg",
+    "validate_fraction",
+    "validate_lab",
     "enforce_connectivity",
     "relabel_sequential",
     "image_to_lab",
