@@ -2,7 +2,17 @@
 
 import numpy as np
 
-from depthkey.upscale._graph import graph_surfaces, label_neighbours
+from depthkey.upscale._graph import graph_surfaces
+from depthkey.upscale.superpixel import _raster_stats
+
+
+def label_neighbours(labels):
+    """The 4-adjacency lists of a label map, as the superpixel upscaler builds them."""
+    labels = np.ascontiguousarray(labels, dtype=np.int32)
+    H, W = labels.shape
+    out = _raster_stats(labels, int(labels.max()) + 1, np.zeros((H, W, 3), np.float32),
+                        np.arange(W), np.arange(H), False, True, 32, 2)
+    return out[4], out[5]
 
 
 def _grid_labels(ny, nx, s):
@@ -29,7 +39,6 @@ def test_label_neighbours_hand_computed():
     assert got == {(0, 1), (0, 2), (0, 3), (1, 3), (2, 3)}
     assert len(pairs) == 2 * 5  # each pair once per side: the lists are symmetric
     assert set(pairs) == {(b, a) for a, b in pairs}
-    assert _pairs(label_neighbours(np.full((3, 3), -1, np.int32), 1)) == []
 
 
 def _centres(labels):

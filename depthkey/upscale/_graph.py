@@ -18,57 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["label_neighbours", "graph_surfaces"]
-
-
-_CAP = 32  # partners kept per label (a superpixel with more neighbours than that keeps the first 32)
-
-
-@njit(cache=True)
-def _neighbours_kernel(labels, n):  # pragma: no cover - numba
-    H, W = labels.shape
-    nb = np.empty((n, _CAP), np.int32)
-    deg = np.zeros(n, np.int32)
-    for y in range(H):
-        for x in range(W):
-            a = labels[y, x]
-            if a < 0:
-                continue
-            for k in range(2):
-                if k == 0:
-                    if x + 1 >= W:
-                        continue
-                    b = labels[y, x + 1]
-                else:
-                    if y + 1 >= H:
-                        continue
-                    b = labels[y + 1, x]
-                if a == b or b < 0:
-                    continue
-                for u, v in ((a, b), (b, a)):
-                    seen = False
-                    for t in range(deg[u]):
-                        if nb[u, t] == v:
-                            seen = True
-                            break
-                    if not seen and deg[u] < _CAP:
-                        nb[u, deg[u]] = v
-                        deg[u] += 1
-    return nb, deg
-
-
-def label_neighbours(labels: np.ndarray, n: int | None = None):
-    """The 4-adjacency of a label map as symmetric neighbour lists ``nb[i, :n_nb[i]]``.
-
-    Two labels are adjacent when a pixel of one has a 4-neighbour of the other; negative labels
-    (unassigned) are no one's neighbour; each partner is listed once, at most 32 per label
-    (superpixels have about six). The superpixel upscaler builds the same lists in its own
-    raster pass.
-    """
-    labels = np.ascontiguousarray(labels, dtype=np.int32)
-    if n is None:
-        n = int(labels.max()) + 1 if labels.size else 0
-    return _neighbours_kernel(labels, max(int(n), 0))
+__all__ = ["graph_surfaces"]
 
 
 @njit(cache=True)
@@ -162,7 +112,7 @@ def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3
     count : (n,) float
         Pixel counts (the weights).
     neighbours : (nb, n_nb)
-        The adjacency as symmetric neighbour lists ``nb[i, :n_nb[i]]`` (:func:`label_neighbours`).
+        The adjacency as symmetric neighbour lists ``nb[i, :n_nb[i]]`` (the upscaler's ``_raster_stats`` builds them).
     tol : (n,) float or float
         Same-surface tolerance per superpixel, metres: a neighbour takes part when its depth is
         within ``tol`` of the superpixel's.
