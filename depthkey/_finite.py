@@ -2,7 +2,8 @@
 
 ``np.isfinite(a).all()`` allocates a boolean array as large as the frame and runs on one core;
 this parallel reduction answers the same question without the temporary. Callers count the bad
-values (for the error message) only when it fails.
+values (for the error message) only when it fails. :func:`not_finite_bits` is the per-value test
+for kernels that read the data anyway.
 """
 
 from __future__ import annotations
@@ -10,7 +11,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["all_finite"]
+__all__ = ["all_finite", "not_finite_bits"]
+
+
+@njit(cache=True, inline="always")
+def not_finite_bits(u):
+    """The float32 of bit pattern ``u`` (``uint32``, e.g. from ``a.view(np.uint32)``) is NaN
+    or +-inf: its exponent is all ones. An integer test, so a fast-math kernel that reads
+    the values anyway can check them on the way (fast-math may fold ``x != x`` away)."""
+    return (u & np.uint32(0x7F800000)) == np.uint32(0x7F800000)
 
 
 @njit(cache=True, parallel=True, fastmath={"reassoc"})

@@ -66,6 +66,8 @@ def run_method(name: str, rgb: np.ndarray, grid: np.ndarray) -> np.ndarray:
     if name == "superpixel-fast":
         return upscale(rgb, grid, method="superpixel", preview=True)
     return upscale(rgb, grid, method=name)
+
+
 PATCHES = 12
 
 

@@ -97,7 +97,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from depthkey._finite import all_finite
+from depthkey._finite import all_finite, not_finite_bits as _not_finite
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
@@ -182,13 +182,6 @@ def _to_lab(r, g, b, m, lut, lab, y, x):
     lab[y, x, 0] = np.float32(116.0) * fy - np.float32(16.0)
     lab[y, x, 1] = np.float32(500.0) * (fx - fy)
     lab[y, x, 2] = np.float32(200.0) * (fy - fz)
-
-
-@njit(cache=True, inline="always")
-def _not_finite(u):
-    """The float32 of bit pattern ``u`` is NaN or +-inf (exponent all ones): an integer
-    test, which fast-math cannot fold away."""
-    return (u & np.uint32(0x7F800000)) == np.uint32(0x7F800000)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
