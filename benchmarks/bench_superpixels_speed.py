@@ -116,6 +116,17 @@ def asa(labels, gt):
     return float(counts.reshape(-1, n_gt).max(axis=1).sum() / gt.size)
 
 
+def _time_into(best, i, fn):
+    """Run ``fn`` once; keep (wall time, process CPU time, result) in ``best[i]`` if faster."""
+    c = time.process_time()
+    t = time.perf_counter()
+    out = fn()
+    t = time.perf_counter() - t
+    c = time.process_time() - c
+    if t < best[i][0]:
+        best[i] = (t, c, out)
+
+
 def best_times(fns, repeats):
     """Like :func:`best_time` for several functions, run interleaved (round-robin) so
     that changing load on the machine affects them alike."""
@@ -126,31 +137,14 @@ def best_times(fns, repeats):
         for i, fn in enumerate(fns):
             if rnd >= repeats[i]:
                 continue
-            c = time.process_time()
-            t = time.perf_counter()
-            out = fn()
-            t = time.perf_counter() - t
-            c = time.process_time() - c
-            if t < best[i][0]:
-                best[i] = (t, c, out)
+            _time_into(best, i, fn)
     return best
 
 
 def best_time(fn, repeat):
     """(best wall time, its process CPU time, result) over ``repeat`` runs after a
     warm-up run (numba compilation / caches)."""
-    fn()
-    best = (np.inf, np.nan)
-    out = None
-    for _ in range(repeat):
-        c = time.process_time()
-        t = time.perf_counter()
-        out = fn()
-        t = time.perf_counter() - t
-        c = time.process_time() - c
-        if t < best[0]:
-            best = (t, c)
-    return best[0], best[1], out
+    return best_times([fn], [repeat])[0]
 
 
 def main(argv=None):
@@ -286,13 +280,7 @@ def _fast_and_slow(fast_fns, slow_fn, repeat, per_slow):
     for _ in range(repeat):
         for i, fn in enumerate(fast_fns + [slow_fn]):
             for _ in range(per_slow if i < len(fast_fns) else 1):
-                c = time.process_time()
-                t = time.perf_counter()
-                out = fn()
-                t = time.perf_counter() - t
-                c = time.process_time() - c
-                if t < best[i][0]:
-                    best[i] = (t, c, out)
+                _time_into(best, i, fn)
     return best
 
 
