@@ -5,8 +5,10 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * every comparison upscaler of :data:`depthkey.upscale.UPSCALE_METHODS`;
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
-      ``+reject``, ``+neighbours``, ``+plane``, ``+split``);
-    * ``default`` (all on: the recommended setting) and ``preview`` (``preview=True``);
+      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``);
+    * ``default`` (the recommended setting: every extension on but the bimodal split),
+      ``default+split`` (the default with ``ambiguous="split"``) and ``preview``
+      (``preview=True``);
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
@@ -55,6 +57,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from depthkey import bench  # noqa: E402
+from depthkey.key import key_depth  # noqa: E402
 from depthkey.metrics import flying_pixel_rate  # noqa: E402
 from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
 from depthkey.upscale.superpixel import ITERATIONS, PAPER, PREVIEW  # noqa: E402
@@ -69,8 +72,20 @@ VARIANTS = {
     "+graph": dict(PAPER, surface="graph"),
     "+split": dict(PAPER, ambiguous="split"),
     "default": {},
+    "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
+
+#: The depth key of the sample plate measured against the ground truth's: the demo's range.
+KEY_RANGE = dict(near=1.2, far=2.05)
+
+
+def key_error(scene, depth):
+    """Share of pixels whose hard depth key (``KEY_RANGE``) differs from the ground truth's
+    (sample plates only, NaN for other scenes: their depth ranges have no single key)."""
+    if not scene.name.startswith("sample"):
+        return float("nan")
+    return float(np.mean(key_depth(depth, **KEY_RANGE) != key_depth(np.nan_to_num(scene.gt), **KEY_RANGE)))
 
 
 def log(msg: str) -> None:
@@ -102,7 +117,7 @@ def resimulate(scenes, seeds):
 
 
 def evaluate(scenes, methods, variants):
-    """rows[name][scene] = (nadec, rmse, rmse_smooth, flying, seconds, orphan)."""
+    """rows[name][scene] = (nadec, rmse, rmse_smooth, flying, seconds, orphan, key error)."""
     rows = {}
     jobs = [(m, m, {}) for m in methods] + [(v, "superpixel", kw) for v, kw in variants.items()]
     for name, method, kw in jobs:
@@ -112,7 +127,7 @@ def evaluate(scenes, methods, variants):
             d = upscale(s.rgb, s.grid, method=method, **kw)
             dt = time.perf_counter() - t0
             r = bench._evaluate(s, d, name, dt)
-            rows[name][s.name] = (r.nadec, r.rmse, r.rmse_smooth, r.flying, dt, r.orphan)
+            rows[name][s.name] = (r.nadec, r.rmse, r.rmse_smooth, r.flying, dt, r.orphan, key_error(s, d))
         m = np.mean([v[0] for v in rows[name].values()])
         log(f"  {name:12s} mean NADEC {100 * m:6.3f} %")
     return rows
@@ -153,8 +168,10 @@ def mean_of(rows, name, names, k):
 
 
 def quality_table(rows, names, comparisons, variants):
-    head = "| method | " + " | ".join(names) + " | mean NADEC % | RMSE cm | RMSE smooth cm | flying % | orphan % |"
-    lines = [head, "|" + "---|" * (len(names) + 6)]
+    keyed = [n for n in names if n.startswith("sample")]
+    head = ("| method | " + " | ".join(names) + " | mean NADEC % | RMSE cm | RMSE smooth cm | flying % | orphan % |"
+            + (" key err % |" if keyed else ""))
+    lines = [head, "|" + "---|" * (len(names) + 6 + bool(keyed))]
     best = {n: min(rows[m][n][0] for m in list(comparisons) + list(variants)) for n in names}
     for m in list(comparisons) + list(variants):
         cells = []
@@ -166,6 +183,7 @@ def quality_table(rows, names, comparisons, variants):
             + f" | {100 * mean_of(rows, m, names, 0):.3f} | {100 * mean_of(rows, m, names, 1):.2f}"
             + f" | {100 * mean_of(rows, m, names, 2):.2f} | {100 * mean_of(rows, m, names, 3):.1f}"
             + f" | {100 * mean_of(rows, m, names, 5):.2f} |"
+            + (f" {100 * mean_of(rows, m, keyed, 6):.3f} |" if keyed else "")
         )
     return "\n".join(lines)
 
@@ -425,7 +443,7 @@ def main(argv=None) -> int:
         extra = resimulate(primary, args.seeds)
         seed_names = [s.name for s in extra]
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
-                              {k: VARIANTS[k] for k in ("paper", "default", "preview")})
+                              {k: VARIANTS[k] for k in ("paper", "default", "default+split", "preview")})
 
     log("speed")
     from depthkey.bench import load_sample
@@ -513,8 +531,11 @@ def main(argv=None) -> int:
         "pixel of a GT depth edge whose depth lies between the two surfaces by more than 5 cm (`depthkey bench`'s "
         "measure); orphan % = those of them that no ground-truth depth within one ToF pixel matches (within 5 cm: "
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
-        "the paper with one switch on; `default` = all on (`surface=\"graph\"`, native votes, flying-sample "
-        "rejection, neighbour support, ambiguous split).",
+        "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
+        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours) except "
+        "the split of bimodal superpixels, which `default+split` adds. key err % = pixels of the sample plate whose "
+        f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
+        "from the ground truth's.",
         "",
         quality_table(rows, names, comparisons, VARIANTS),
         "",
@@ -528,7 +549,7 @@ def main(argv=None) -> int:
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise:", "",
-               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "preview": 0}), ""]
+               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default+split": 0, "preview": 0}), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",

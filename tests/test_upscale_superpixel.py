@@ -164,29 +164,35 @@ def test_bimodal_superpixel_is_split_at_the_colour_edge():
     H, W = rgb.shape[:2]
     x = np.arange(W)[None, :] * np.ones((H, 1), int)
     labels = np.where(x < 84, 0, np.where(x < 120, 1, 2)).astype(np.int32)  # 1 straddles x = 101
-    d = upscale(rgb, tof, method="superpixel", labels=labels)
+    d = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous="split")
     assert _edge_error(d, 101).max() <= 1
     assert not _in_between(d, 0.02).any()
-    off = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous="off")
-    assert len(np.unique(off[:, 84:120].round(3))) == 1  # one value for the whole superpixel
+    for mode in ("off", "grow"):  # grow (the default) only fills superpixels without votes
+        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode)
+        assert len(np.unique(one[:, 84:120].round(3))) == 1, mode  # one value for the superpixel
 
 
 def test_superpixel_without_votes_takes_its_most_similar_neighbour():
     rgb, tof, _ = _offset_step(noise=0.0)
     tof = tof.copy()
     H, W = rgb.shape[:2]
-    tof[2:7, 10:13] = np.nan  # a hole in the far plane, x = 120..155
-    rgb[30:70, 126:150] = (0.6, 0.25, 0.1)  # ... with a patch the near plane's colour,
-    rgb[30:70, 110:126] = (0.1, 0.2, 0.45)
+    tof[:, 2:10] = np.nan  # a hole, x = 24..120, mostly over the near plane
     labels = np.zeros((H, W), np.int32)
     labels[:, 101:] = 1
-    labels[30:70, 126:150] = 2  # its own superpixel, enclosed by the far one
-    labels[30:70, 110:126] = 3
-    d, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_confidence=True)
-    # superpixel 2 has no vote; its only neighbour is the far plane: it takes its surface
-    assert np.allclose(d[40, 130], FAR, atol=0.02)
-    assert conf[40, 130] == 0.0
-    assert np.isfinite(d).all()
+    labels[20:80, 30:80] = 2  # inside the hole, in the far plane's colour, and linked to the
+    labels[20:26, 80:115] = 2  # far superpixel by a strip that stays inside the hole
+    rgb[labels == 2] = rgb[50, 150]
+    # "off": the mode of the hole-filled samples, which the near plane's samples fill
+    d = upscale(rgb, tof, method="superpixel", labels=labels, hole_radius=8, **PAPER)
+    assert np.allclose(d[50, 50], NEAR, atol=0.02)
+    for mode in ("grow", "split"):  # the surface of the measured neighbour of its colour
+        d, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_confidence=True, hole_radius=8,
+                          **dict(PAPER, ambiguous=mode))
+        assert np.allclose(d[50, 50], FAR, atol=0.02), mode
+        assert conf[50, 50] == 0.0
+        assert np.isfinite(d).all()
+    d = upscale(rgb, tof, method="superpixel", labels=labels, hole_radius=8)  # default: neighbour support too
+    assert np.allclose(d[50, 50], FAR, atol=0.02)
 
 
 def test_confidence_is_the_share_of_the_winning_mode():

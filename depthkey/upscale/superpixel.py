@@ -59,14 +59,20 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     explains at least as much of the own vote as the constant, stays on the mode and keeps
     the local slopes (no plane tilted across a jump); it is clamped to the range it takes over
     its inlier support and to one sample's rise past the own votes (no extrapolation).
-``ambiguous="split"``
+``ambiguous="grow"`` (the default) and ``"split"``
     A superpixel without votes (all invalid or flying) takes the surface of the measured
     superpixel reached through the chain of most similar mean colours (seeded region growing
-    on the adjacency graph, in Prim order); a superpixel whose own votes are bimodal (a
-    second mode beyond two tolerances holding at least ``ambiguous_share`` of the votes: it
-    straddles a depth edge) is split by a two-means clustering of its pixels in L*a*b* and
-    position, seeded by the two depth modes, the second part taking the neighbour surface
-    that matches the second mode.
+    on the adjacency graph, in Prim order). With ``"split"`` also a superpixel whose own votes
+    are bimodal (a second mode beyond two tolerances holding at least ``ambiguous_share`` of
+    the votes: it straddles a depth edge) is split by a two-means clustering of its pixels in
+    L*a*b* and position, seeded by the two depth modes, the second part taking the neighbour
+    surface that matches the second mode. The split helps the paper's method, but on top of
+    the other extensions (native votes and neighbour support already put the edge at the
+    colour edge) it cuts slivers off the superpixels along the edges: on the benchmark it
+    gives more NADEC and more wrong key pixels than ``"grow"``
+    (``benchmarks/results/superpixel_upscale.md``, row ``default+split``), so it is opt-in.
+    With ``"off"`` a superpixel without votes takes the mode of the hole-filled samples
+    around it.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -120,8 +126,9 @@ SURFACES = ("graph", "plane", "constant")
 #: Vote sources: native samples with tent weights, native samples over nearest-neighbour
 #: footprints, the bicubic base (the paper).
 VOTES = ("native", "nearest", "base")
-#: Treatments of ambiguous superpixels.
-AMBIGUOUS = ("split", "off")
+#: Treatments of ambiguous superpixels: ``grow`` (superpixels without votes take a neighbour's
+#: surface), ``split`` (that, and bimodal superpixels are split in two), ``off``.
+AMBIGUOUS = ("grow", "split", "off")
 
 #: The plain method of Hach et al. 2016 (every extension off).
 #: Segmentation iterations of the full setting per engine (engine default where absent): SLIC
@@ -909,7 +916,7 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
             sy0, sy1, sx0, sx1 = sbox[lab, 0], sbox[lab, 1], sbox[lab, 2], sbox[lab, 3]
             if w_vote[lab] <= 0.0:
                 # no vote: the mode of the hole-filled samples around (derived from valid
-                # samples only); ambiguous="split" replaces it from the neighbours
+                # samples only); ambiguous="grow" or "split" replaces it from the neighbours
                 status[lab] = _NOVOTE
                 k = 0
                 for e in range(e_start[lab], e_start[lab + 1]):
@@ -1556,7 +1563,7 @@ def superpixel(
     surface: str = "graph",
     votes: str = "native",
     reject_flying: bool = True,
-    ambiguous: str = "split",
+    ambiguous: str = "grow",
     neighbours: float = 0.5,
     confidence: np.ndarray | None = None,
     min_confidence: float = 0.5,
@@ -1611,9 +1618,9 @@ def superpixel(
     reject_flying : bool
         Keep flying ToF samples out of the vote (:func:`depthkey.facets.flying_pixels`).
         Default True.
-    ambiguous : {"split", "off"}
-        Give superpixels without votes their most similar neighbour's surface and split
-        bimodal ones (module notes). Default ``split``.
+    ambiguous : {"grow", "split", "off"}
+        Give superpixels without votes their most similar neighbour's surface (``grow``), and
+        also split bimodal ones (``split``), or neither (module notes). Default ``grow``.
     neighbours : float
         Weight of the adjacent superpixels' modes in the vote (times the colour similarity);
         0 = own votes only (the paper). Default 0.5.
@@ -1754,7 +1761,7 @@ def superpixel(
             labels = np.unique(labels, return_inverse=True)[1].reshape(H, W)
         labels = np.ascontiguousarray(labels, dtype=np.int32)
     n = int(labels.max()) + 1
-    need_colour = neighbours > 0 or ambiguous == "split"
+    need_colour = neighbours > 0 or ambiguous != "off"
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -1838,7 +1845,7 @@ def superpixel(
     conf = np.empty((H, W) if return_confidence else (1, 1), np.float32)
 
     # ---- ambiguous superpixels
-    if ambiguous == "split" and (status == _NOVOTE).any():
+    if ambiguous != "off" and (status == _NOVOTE).any():
         reached = _grow_novote(status, nb, n_nb, mlab, model)
         share[reached] = 0.0
     if surface == "graph":
