@@ -6,9 +6,9 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
       ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``);
-    * ``default`` (the recommended setting: every extension on but the bimodal split),
-      ``default+split`` (the default with ``ambiguous="split"``) and ``preview``
-      (``preview=True``);
+    * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
+      split bimodal superpixels at the default count), ``default+split`` (the default with
+      ``ambiguous="split"``) and ``preview`` (``preview=True``);
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
@@ -532,8 +532,9 @@ def main(argv=None) -> int:
         "measure); orphan % = those of them that no ground-truth depth within one ToF pixel matches (within 5 cm: "
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
         "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
-        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours) except "
-        "the split of bimodal superpixels, which `default+split` adds. key err % = pixels of the sample plate whose "
+        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours; "
+        "`ambiguous=\"auto\"` splits bimodal superpixels only when they cover 4 ToF pixels or more, so not at this "
+        "count), and `default+split` adds the split. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
         "from the ground truth's.",
         "",

@@ -8,7 +8,7 @@ from depthkey.errors import ParameterError
 from depthkey.sim import simulate_tof
 from depthkey.upscale import upscale
 from depthkey.upscale.interp import base_depth
-from depthkey.upscale.superpixel import PAPER, fast_lab, superpixel_modes
+from depthkey.upscale.superpixel import PAPER, SPLIT_FOOTPRINTS, fast_lab, superpixel_modes
 
 NEAR, FAR = 1.5, 3.0
 
@@ -167,9 +167,24 @@ def test_bimodal_superpixel_is_split_at_the_colour_edge():
     d = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous="split")
     assert _edge_error(d, 101).max() <= 1
     assert not _in_between(d, 0.02).any()
-    for mode in ("off", "grow"):  # grow (the default) only fills superpixels without votes
+    for mode in ("off", "grow"):  # grow only fills superpixels without votes
         one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode)
         assert len(np.unique(one[:, 84:120].round(3))) == 1, mode  # one value for the superpixel
+    # the default, "auto", splits superpixels this large (48 ToF pixels each)
+    np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel", labels=labels), d)
+
+
+def test_auto_does_not_split_superpixels_of_one_tof_pixel():
+    rgb, tof, _ = _offset_step(noise=0.0)
+    H, W = rgb.shape[:2]
+    y, x = np.mgrid[0:H, 0:W]
+    labels = ((y // 12) * (W // 12) + x // 12).astype(np.int32)  # one per ToF pixel; 96..108 straddles x = 101
+    assert tof.size < SPLIT_FOOTPRINTS * (int(labels.max()) + 1)
+    # on the paper's base votes the straddling superpixels are bimodal, and "split" splits them
+    out = {m: upscale(rgb, tof, method="superpixel", labels=labels, **dict(PAPER, ambiguous=m))
+           for m in ("auto", "grow", "split")}
+    assert not np.array_equal(out["split"], out["grow"])
+    np.testing.assert_array_equal(out["auto"], out["grow"])
 
 
 def test_superpixel_without_votes_takes_its_most_similar_neighbour():

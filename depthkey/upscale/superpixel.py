@@ -59,18 +59,20 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     explains at least as much of the own vote as the constant, stays on the mode and keeps
     the local slopes (no plane tilted across a jump); it is clamped to the range it takes over
     its inlier support and to one sample's rise past the own votes (no extrapolation).
-``ambiguous="grow"`` (the default) and ``"split"``
+``ambiguous="grow"``, ``"split"`` and ``"auto"`` (the default)
     A superpixel without votes (all invalid or flying) takes the surface of the measured
     superpixel reached through the chain of most similar mean colours (seeded region growing
     on the adjacency graph, in Prim order). With ``"split"`` also a superpixel whose own votes
     are bimodal (a second mode beyond two tolerances holding at least ``ambiguous_share`` of
     the votes: it straddles a depth edge) is split by a two-means clustering of its pixels in
     L*a*b* and position, seeded by the two depth modes, the second part taking the neighbour
-    surface that matches the second mode. The split helps the paper's method, but on top of
-    the other extensions (native votes and neighbour support already put the edge at the
-    colour edge) it cuts slivers off the superpixels along the edges: on the benchmark it
-    gives more NADEC and more wrong key pixels than ``"grow"``
-    (``benchmarks/results/superpixel_upscale.md``, row ``default+split``), so it is opt-in.
+    surface that matches the second mode. The split helps the paper's method and large
+    superpixels, but with superpixels of about one ToF pixel (the default count) and the other
+    extensions on (native votes and neighbour support already put the edge at the colour
+    edge) it cuts slivers off the superpixels along the edges: more NADEC and more wrong key
+    pixels than ``"grow"`` (``benchmarks/results/superpixel_upscale.md``, row
+    ``default+split``). ``"auto"`` therefore splits only when the superpixels cover at least
+    ``SPLIT_FOOTPRINTS`` ToF pixels on average (``benchmarks/results/superpixel_sweep.md``).
     With ``"off"`` a superpixel without votes takes the mode of the hole-filled samples
     around it.
 ``return_confidence=True``
@@ -127,8 +129,13 @@ SURFACES = ("graph", "plane", "constant")
 #: footprints, the bicubic base (the paper).
 VOTES = ("native", "nearest", "base")
 #: Treatments of ambiguous superpixels: ``grow`` (superpixels without votes take a neighbour's
-#: surface), ``split`` (that, and bimodal superpixels are split in two), ``off``.
-AMBIGUOUS = ("grow", "split", "off")
+#: surface), ``split`` (that, and bimodal superpixels are split in two), ``auto`` (``split`` for
+#: superpixels of at least ``SPLIT_FOOTPRINTS`` ToF pixels on average, else ``grow``), ``off``.
+AMBIGUOUS = ("auto", "grow", "split", "off")
+#: ``ambiguous="auto"`` splits bimodal superpixels when the superpixels cover at least this many
+#: ToF pixels on average (the NADEC-vs-count sweep: the split helps large superpixels, 2,000 on
+#: 160x90, and is neutral or harmful from about 4 ToF pixels down).
+SPLIT_FOOTPRINTS = 4.0
 
 #: The plain method of Hach et al. 2016 (every extension off).
 #: Segmentation iterations of the full setting per engine (engine default where absent): SLIC
@@ -1563,7 +1570,7 @@ def superpixel(
     surface: str = "graph",
     votes: str = "native",
     reject_flying: bool = True,
-    ambiguous: str = "grow",
+    ambiguous: str = "auto",
     neighbours: float = 0.5,
     confidence: np.ndarray | None = None,
     min_confidence: float = 0.5,
@@ -1618,9 +1625,11 @@ def superpixel(
     reject_flying : bool
         Keep flying ToF samples out of the vote (:func:`depthkey.facets.flying_pixels`).
         Default True.
-    ambiguous : {"grow", "split", "off"}
+    ambiguous : {"auto", "grow", "split", "off"}
         Give superpixels without votes their most similar neighbour's surface (``grow``), and
-        also split bimodal ones (``split``), or neither (module notes). Default ``grow``.
+        also split bimodal ones (``split``), or neither (``off``); ``auto`` is ``split`` for
+        superpixels of at least ``SPLIT_FOOTPRINTS`` ToF pixels on average, else ``grow``
+        (module notes). Default ``auto``.
     neighbours : float
         Weight of the adjacent superpixels' modes in the vote (times the colour similarity);
         0 = own votes only (the paper). Default 0.5.
@@ -1761,6 +1770,8 @@ def superpixel(
             labels = np.unique(labels, return_inverse=True)[1].reshape(H, W)
         labels = np.ascontiguousarray(labels, dtype=np.int32)
     n = int(labels.max()) + 1
+    if ambiguous == "auto":
+        ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
     need_colour = neighbours > 0 or ambiguous != "off"
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
