@@ -16,7 +16,8 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
       rate of the ground truth plus Gaussian noise of the method's own smooth-surface RMSE
       (what "no flying pixels beyond the noise" can mean).
     Primary scenes: the sample plate and Middlebury with simulated ToF (x8, x16); the
-    provided noisy inputs (no flying pixels) are reported separately. ``--seeds`` adds the
+    provided noisy inputs (block means of the ground truth in disparity plus noise: mixed at the
+    edges linearly, not as phasors) are reported separately. ``--seeds`` adds the
     simulated scenes re-captured with other noise seeds (a check that the settings were not
     tuned to one noise realisation).
 
@@ -543,7 +544,8 @@ def main(argv=None) -> int:
     ]
     if rows_noisy:
         nn = [s.name for s in noisy]
-        md += ["Provided noisy low-res inputs (downsampled GT + noise, no flying pixels):", "",
+        md += ["Provided noisy low-res inputs (the ground truth averaged over each block in disparity, plus noise: "
+               "mixed at the edges too, linearly in disparity rather than as phasors):", "",
                quality_table(rows_noisy, nn, comparisons, {"paper": 0, "default": 0}), ""]
     if rows_seeds:
         cm = [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons]

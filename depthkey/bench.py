@@ -19,7 +19,10 @@ Scenes
     footprints of 8x8 / 16x16 pixels (mixed depths at every edge).
 ``<scene>-noisy-x8`` / ``-noisy-x16``
     The noisy low-resolution inputs provided with the data (``depth_3_n.png``,
-    ``depth_4_n.png``: downsampled GT + noise, no flying pixels).
+    ``depth_4_n.png``: the ground truth averaged over 8x8 / 16x16 blocks, in disparity, plus
+    noise; so their edge samples are mixed too, like a ToF footprint's, but linearly in
+    disparity instead of as phasors: their edge samples match the block means of the ground
+    truth within the noise, about 2 cm, and miss the point samples by about 6 cm).
 
 The NADEC object mask of a Middlebury scene is the nearest large ground-truth depth segment
 (the connected region without depth jumps of smallest median depth among those covering at
@@ -467,7 +470,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "Scenes: `sample-*` rendered plates of `samples/`; `*-sim-x8/x16` Middlebury 2005 with the ToF capture",
         "simulated by `depthkey.sim` (8x8 / 16x16 footprints); `*-noisy-x8/x16` the provided noisy low-res",
-        "inputs (no flying pixels). See `depthkey/bench.py` for the NADEC masks.",
+        "inputs (ground truth averaged over the blocks in disparity, plus noise: mixed at the edges too, linearly). "
+        "See `depthkey/bench.py` for the NADEC masks.",
         "",
         "![crops](crops.png)",
     ]
