@@ -118,6 +118,7 @@ __all__ = [
     "SURFACES",
     "VOTES",
     "AMBIGUOUS",
+    "SPLIT_FOOTPRINTS",
     "superpixel",
     "superpixel_modes",
     "fast_lab",
