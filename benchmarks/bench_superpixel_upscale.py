@@ -5,7 +5,7 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * every comparison upscaler of :data:`depthkey.upscale.UPSCALE_METHODS`;
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
-      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``);
+      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``) and ``preview`` (``preview=True``);
@@ -72,6 +72,7 @@ VARIANTS = {
     "+plane": dict(PAPER, surface="plane"),
     "+graph": dict(PAPER, surface="graph"),
     "+split": dict(PAPER, ambiguous="split"),
+    "+edges": dict(PAPER, refine_edges=2),
     "default": {},
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
@@ -533,7 +534,8 @@ def main(argv=None) -> int:
         "measure); orphan % = those of them that no ground-truth depth within one ToF pixel matches (within 5 cm: "
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
         "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
-        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours; "
+        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
+        "pixel-level edge refinement (`refine_edges=2`); "
         "`ambiguous=\"auto\"` splits bimodal superpixels only when they cover 4 ToF pixels or more, so not at this "
         "count), and `default+split` adds the split. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "

@@ -167,11 +167,42 @@ def test_bimodal_superpixel_is_split_at_the_colour_edge():
     d = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous="split")
     assert _edge_error(d, 101).max() <= 1
     assert not _in_between(d, 0.02).any()
-    for mode in ("off", "grow"):  # grow only fills superpixels without votes
-        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode)
+    for mode in ("off", "grow"):  # grow only fills superpixels without votes (and no pixel edges)
+        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode, refine_edges=0)
         assert len(np.unique(one[:, 84:120].round(3))) == 1, mode  # one value for the superpixel
     # the default, "auto", splits superpixels this large (48 ToF pixels each)
     np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel", labels=labels), d)
+
+
+def test_pixel_edges_move_to_the_colour_edge():
+    # the superpixel boundary is 2 px left of the colour edge (x = 101): the right superpixel's
+    # first two columns have the near plane's colour but carry the far surface
+    rgb, tof, _ = _offset_step(noise=0.0)
+    H, W = rgb.shape[:2]
+    x = np.arange(W)[None, :] * np.ones((H, 1), int)
+    labels = np.where(x < 99, 0, 1).astype(np.int32)
+    before = labels.copy()
+    off = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=0)
+    assert (_edge_error(off, 101) == 2).all()
+    d, lab_out, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_labels=True, return_confidence=True)
+    assert (_edge_error(d, 101) == 0).all()  # two passes (the default): two pixels
+    assert not _in_between(d, 0.02).any()
+    np.testing.assert_array_equal(lab_out, np.where(x < 101, 0, 1))  # the pixels joined superpixel 0
+    np.testing.assert_array_equal(conf[:, 99:101], conf[:, 98:99].repeat(2, 1))  # and took its confidence
+    np.testing.assert_array_equal(labels, before)  # the caller's labels are not modified
+    one = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=1)
+    assert (_edge_error(one, 101) == 1).all()  # one pixel per pass
+
+
+def test_refine_edges_parameter():
+    rgb, tof, _ = _offset_step(noise=0.01)
+    for bad in (-1, 1.5, 9, "2"):
+        with pytest.raises(ParameterError, match="refine_edges"):
+            upscale(rgb, tof, method="superpixel", refine_edges=bad)
+    with pytest.raises(ParameterError, match="refine_edges.*scale=1"):
+        upscale(rgb, tof, method="superpixel", scale=2, refine_edges=1)
+    fast = upscale(rgb, tof, method="superpixel", preview=True)  # the preview leaves it out
+    np.testing.assert_array_equal(fast, upscale(rgb, tof, method="superpixel", preview=True, refine_edges=0))
 
 
 def test_auto_does_not_split_superpixels_of_one_tof_pixel():

@@ -75,6 +75,18 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     ``SPLIT_FOOTPRINTS`` ToF pixels on average (``benchmarks/results/superpixel_sweep.md``).
     With ``"off"`` a superpixel without votes takes the mode of the hole-filled samples
     around it.
+``refine_edges=2``
+    The superpixels' boundaries are where SLIC put them, to a pixel or two; at a depth edge
+    that pixel decides the key. After the surfaces are painted, every pixel next to another
+    superpixel on another surface (depths apart by more than the noise tolerance), and the
+    pixels within ``refine_edges - 1`` of them (the *band*), may join one of the superpixels of
+    its 3x3 neighbourhood: the one whose undisputed pixels (outside the band) in the 9x9 window
+    around are nearest in mean L*a*b* colour, by a margin of 1 (squared units) over its own.
+    It then takes that superpixel's surface at the pixel (so no in-between depth is ever made)
+    and its confidence, and the returned labels follow. ``refine_edges`` passes (Jacobi), each
+    moving an edge by at most one pixel. Full setting only (``scale=1``; the preview leaves it
+    out). On the benchmark: NADEC 5 % lower on the primary scenes and on the re-simulated
+    ones, fewer wrong key pixels, about 10 ms a 1080p frame.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -144,16 +156,21 @@ SPLIT_FOOTPRINTS = 4.0
 #: and flying pixels at 5 and 10 iterations agree within their noise), at half the time.
 ITERATIONS = {"slic": 5}
 
-PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0)
+PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
-#: superpixel's own sample box only (no ring of support samples). Its NADEC against the full
+#: superpixel's own sample box only (no ring of support samples), no pixel-level edge
+#: refinement (it needs the full-resolution label map). Its NADEC against the full
 #: setting: ``benchmarks/results/superpixel_upscale.md``.
-PREVIEW = dict(scale=2, iterations=1, support=0, connected=False)
+PREVIEW = dict(scale=2, iterations=1, support=0, connected=False, refine_edges=0)
 
 _OK, _BIMODAL, _NOVOTE = 0, 1, 2
 _MIN_TOL = 0.002  # metres: the smallest noise tolerance
+#: Edge refinement: half-width of the colour window (9 x 9 pixels), and the margin (in squared
+#: L*a*b* units) by which another superpixel must be nearer in colour to take a pixel.
+_EDGE_WINDOW = 4
+_EDGE_MARGIN = 1.0
 _RING_SMOOTH = 2.0  # a support sample's second differences stay within this many tolerances
 _NB_CAP = 32  # adjacent superpixels kept per superpixel
 
@@ -1275,6 +1292,202 @@ def _paint(runs, ws, W, xw, yw, model, share, sxp, syp, out, conf, with_conf):  
 
 
 # --------------------------------------------------------------------------------------
+# kernels: pixel-level edge refinement
+
+
+@njit(cache=True, parallel=True)
+def _edge_marks(labels, out, k_sigma):  # pragma: no cover - numba
+    """Pixels whose right or lower neighbour lies in another superpixel on another surface
+    (depths apart by more than the noise tolerance of both); their count per row."""
+    H, W = labels.shape
+    mark = np.zeros((H, W), np.bool_)
+    cnt = np.zeros(H, np.int64)
+    for y in prange(H):
+        c = 0
+        for x in range(W):
+            a = labels[y, x]
+            right = x + 1 < W and labels[y, x + 1] != a
+            down = y + 1 < H and labels[y + 1, x] != a
+            if not (right or down):
+                continue
+            za = out[y, x]
+            if za != za:
+                continue
+            ta = noise_tolerance(za, k_sigma, _MIN_TOL)
+            hit = False
+            if right:
+                zb = out[y, x + 1]
+                if zb == zb and abs(zb - za) > max(ta, noise_tolerance(zb, k_sigma, _MIN_TOL)):
+                    hit = True
+            if down and not hit:
+                zb = out[y + 1, x]
+                if zb == zb and abs(zb - za) > max(ta, noise_tolerance(zb, k_sigma, _MIN_TOL)):
+                    hit = True
+            if hit:
+                mark[y, x] = True
+                c += 1
+        cnt[y] = c
+    return mark, cnt
+
+
+@njit(cache=True, parallel=True)
+def _edge_band(mark, cnt, grow):  # pragma: no cover - numba
+    """The pixels within ``grow`` of a marked pixel or of its right / lower partner, once each."""
+    H, W = mark.shape
+    start = np.zeros(H + 1, np.int64)
+    for y in range(H):
+        start[y + 1] = start[y] + cnt[y]
+    my = np.empty(start[H], np.int32)
+    mx = np.empty(start[H], np.int32)
+    for y in prange(H):  # the marked pixels, row by row
+        k = start[y]
+        if cnt[y]:
+            for x in range(W):
+                if mark[y, x]:
+                    my[k] = y
+                    mx[k] = x
+                    k += 1
+    side = 2 * grow + 2
+    ys = np.empty(start[H] * side * side, np.int32)
+    xs = np.empty(start[H] * side * side, np.int32)
+    band = np.zeros((H, W), np.bool_)
+    k = 0
+    for m in range(start[H]):
+        y = my[m]
+        x = mx[m]
+        for yy in range(max(0, y - grow), min(H, y + grow + 2)):
+            for xx in range(max(0, x - grow), min(W, x + grow + 2)):
+                if not band[yy, xx]:
+                    band[yy, xx] = True
+                    ys[k] = yy
+                    xs[k] = xx
+                    k += 1
+    return ys[:k], xs[:k], band
+
+
+@njit(cache=True, parallel=True)
+def _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_sigma, model, sxf, syf, margin, R,
+               nl, nz, nc):  # pragma: no cover - numba
+    """One pass over the band: a pixel next to another superpixel on another surface joins
+    the candidate (its own superpixel, or one of the 3x3 neighbourhood on another surface)
+    whose pixels in the surrounding window are nearest in mean L*a*b* colour, taking that
+    superpixel's surface at the pixel (the neighbour's depth where the neighbour does not
+    carry its own superpixel's surface) and the neighbour's confidence. Results in
+    ``nl``/``nz``/``nc`` (Jacobi)."""
+    n = ys.shape[0]
+    n_chunks = (n + 1023) // 1024
+    for ch in prange(n_chunks):
+        cl = np.empty(9, np.int32)
+        cy_ = np.empty(9, np.int32)
+        cx_ = np.empty(9, np.int32)
+        acc = np.empty((9, 4), np.float64)
+        for i in range(ch * 1024, min(n, (ch + 1) * 1024)):
+            _edge_pixel(labels, out, conf, with_conf, lab_img, xl, yl, band, ys[i], xs[i], k_sigma, model, sxf, syf,
+                        nl, nz, nc, i, R, margin, cl, cy_, cx_, acc)
+
+
+@njit(cache=True, inline="always")
+def _edge_pixel(labels, out, conf, with_conf, lab_img, xl, yl, band, y, x, k_sigma, model, sxf, syf, nl, nz, nc, i, R,
+                margin, cl, cy_, cx_, acc):  # pragma: no cover - numba
+    """Band pixel ``i`` at (``y``, ``x``) of :func:`_edge_step`; ``cl``..``acc``: scratch."""
+    H, W = labels.shape
+    a = labels[y, x]
+    za = out[y, x]
+    nl[i] = a
+    nz[i] = za
+    if with_conf:
+        nc[i] = conf[y, x]
+    if za != za:
+        return
+    t = noise_tolerance(za, k_sigma, _MIN_TOL)
+    cl[0] = a
+    k = 1
+    for cy in range(max(0, y - 1), min(H, y + 2)):
+        for cx in range(max(0, x - 1), min(W, x + 2)):
+            c = labels[cy, cx]
+            if c == a or not (abs(out[cy, cx] - za) > t):
+                continue
+            found = False
+            for q in range(1, k):
+                if cl[q] == c:
+                    found = True
+            if not found:
+                cl[k] = c
+                cy_[k] = cy
+                cx_[k] = cx
+                k += 1
+    if k == 1:
+        return
+    for q in range(k):
+        for c in range(4):
+            acc[q, c] = 0.0
+    for yy in range(max(0, y - R), min(H, y + R + 1)):
+        ly = yl[yy]
+        for xx in range(max(0, x - R), min(W, x + R + 1)):
+            if band[yy, xx]:  # disputed pixels do not define the colours of the sides
+                continue
+            c = labels[yy, xx]
+            for q in range(k):
+                if cl[q] == c:
+                    lx = xl[xx]
+                    acc[q, 0] += lab_img[ly, lx, 0]
+                    acc[q, 1] += lab_img[ly, lx, 1]
+                    acc[q, 2] += lab_img[ly, lx, 2]
+                    acc[q, 3] += 1.0
+                    break
+    if acc[0, 3] == 0.0:
+        return  # no undisputed pixel of its own superpixel around: keep it
+    p0 = lab_img[yl[y], xl[x], 0]
+    p1 = lab_img[yl[y], xl[x], 1]
+    p2 = lab_img[yl[y], xl[x], 2]
+    best = np.inf
+    bq = 0
+    for q in range(k):
+        m = acc[q, 3]
+        if m <= 0.0:
+            continue
+        e0 = p0 - acc[q, 0] / m
+        e1 = p1 - acc[q, 1] / m
+        e2 = p2 - acc[q, 2] / m
+        d = e0 * e0 + e1 * e1 + e2 * e2
+        if q == 0:
+            d -= margin  # another surface must be nearer in colour by a margin
+        if d < best:
+            best = d
+            bq = q
+    if bq > 0:
+        c = cl[bq]
+        zn = out[cy_[bq], cx_[bq]]
+        zs = _eval(model, c, sxf[cx_[bq]], syf[cy_[bq]])
+        nl[i] = c
+        nz[i] = _eval(model, c, sxf[x], syf[y]) if abs(zs - zn) <= 1e-5 * (1.0 + abs(zn)) else zn
+        if with_conf:
+            nc[i] = conf[cy_[bq], cx_[bq]]
+
+
+@njit(cache=True, parallel=True)
+def _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc):  # pragma: no cover - numba
+    for i in prange(ys.shape[0]):  # the band's pixels are distinct
+        labels[ys[i], xs[i]] = nl[i]
+        out[ys[i], xs[i]] = nz[i]
+        if with_conf:
+            conf[ys[i], xs[i]] = nc[i]
+
+
+def _refine_edges(labels, out, conf, with_conf, lab_img, xl, yl, k_sigma, model, sxf, syf, passes):
+    """Pixel-level refinement of the depth edges, in place (module notes)."""
+    mark, cnt = _edge_marks(labels, out, k_sigma)
+    ys, xs, band = _edge_band(mark, cnt, passes - 1)
+    nl = np.empty(ys.size, np.int32)
+    nz = np.empty(ys.size, np.float32)
+    nc = np.empty(ys.size if with_conf else 0, np.float32)
+    for _ in range(passes):
+        _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_sigma, model, sxf, syf, _EDGE_MARGIN,
+                   _EDGE_WINDOW, nl, nz, nc)
+        _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc)
+
+
+# --------------------------------------------------------------------------------------
 # kernels: ambiguous superpixels
 
 
@@ -1584,6 +1797,7 @@ def superpixel(
     spatial: float = 5.0,
     graph_tolerance: float = 2.0,
     graph_iterations: int = 2,
+    refine_edges: int | None = None,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -1663,10 +1877,13 @@ def superpixel(
         2 mm) are on the same surface. Default 2.
     graph_iterations : int
         ``surface="graph"``: smoothing steps of the modes before the planes (0-100). Default 2.
+    refine_edges : int, optional
+        Passes of the pixel-level edge refinement (module notes), 0 = off, at most 8. Default
+        2, and 0 with ``preview`` or ``scale > 1`` (it needs ``scale=1``).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
-        without the connectivity step, no support ring), unless ``scale`` / ``iterations`` /
-        ``support`` / ``connected`` are given.
+        without the connectivity step, no support ring, no edge refinement), unless
+        ``scale`` / ``iterations`` / ``support`` / ``connected`` / ``refine_edges`` are given.
     scale : int, optional
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     connected : bool, optional
@@ -1735,6 +1952,12 @@ def superpixel(
     scale = int(check_number("scale", scale, low=1, high=8, integer=True))
     if connected is None:
         connected = PREVIEW["connected"] if preview else True
+    if refine_edges is None:
+        refine_edges = PREVIEW["refine_edges"] if preview or scale > 1 else 2
+    refine_edges = int(check_number("refine_edges", refine_edges, low=0, high=8, integer=True))
+    if refine_edges and scale > 1:
+        raise ParameterError(f"refine_edges: the pixel-level edge refinement needs scale=1, found scale={scale} "
+                             "(set refine_edges=0)")
     connected = _bool("connected", connected)
     if iterations is None and preview:
         iterations = PREVIEW["iterations"]
@@ -1749,6 +1972,7 @@ def superpixel(
         if confidence.shape != (h, w):
             raise ParameterError(f"confidence: expected shape {(h, w)} (same as depth), found {confidence.shape}")
 
+    given_labels = labels is not None
     # ---- segmentation (or the caller's labels); the superpixel statistics are computed at
     # the segmentation's resolution (1/ws: every work pixel stands for ws x ws pixels)
     lab_img, ws = None, 1
@@ -1773,7 +1997,7 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off"
+    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -1870,6 +2094,11 @@ def superpixel(
         _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
                        xl, yl, spatial_w, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out, conf,
                        return_confidence)
+
+    if refine_edges:
+        if given_labels:  # the caller's array: never modified
+            labels = labels.copy()
+        _refine_edges(labels, out, conf, return_confidence, lab_img, xl, yl, k_sigma, model, sxf, syf, refine_edges)
 
     mask = far_mask_hr(far, (H, W))
     if mask is not None:
