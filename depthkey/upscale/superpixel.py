@@ -85,8 +85,8 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     It then takes that superpixel's surface at the pixel (so no in-between depth is ever made)
     and its confidence, and the returned labels follow. ``refine_edges`` passes (Jacobi), each
     moving an edge by at most one pixel. Full setting only (``scale=1``; the preview leaves it
-    out). On the benchmark: NADEC 5 % lower on the primary scenes and on the re-simulated
-    ones, fewer wrong key pixels, about 10 ms a 1080p frame.
+    out). On the benchmark: NADEC 4 % lower on the primary scenes and 5 % on the re-simulated
+    ones, 4 % fewer wrong key pixels on the sample plate, about 10 ms a 1080p frame.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -1808,8 +1808,8 @@ def superpixel(
     """Upscale registered ToF depth with the superpixel ML estimate of Hach et al. (2016).
 
     The defaults are the extended method (module notes); ``**PAPER`` (``surface="constant",
-    votes="base", reject_flying=False, ambiguous="off", neighbours=0``) is the plain method of
-    the paper.
+    votes="base", reject_flying=False, ambiguous="off", neighbours=0, refine_edges=0``) is the
+    plain method of the paper.
 
     Parameters
     ----------
