@@ -83,7 +83,9 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     its 3x3 neighbourhood: the one whose undisputed pixels (outside the band) in the 9x9 window
     around are nearest in mean L*a*b* colour, by a margin of 1 (squared units) over its own.
     It then takes that superpixel's surface at the pixel (so no in-between depth is ever made)
-    and its confidence, and the returned labels follow. ``refine_edges`` passes (Jacobi), each
+    and its confidence, and the returned labels follow (so a few superpixels may end up touching
+    a moved pixel only diagonally: 55 of 14,347 are no longer 4-connected on the sample plate;
+    taking 4-neighbours only halves that and costs as much NADEC). ``refine_edges`` passes (Jacobi), each
     moving an edge by at most one pixel. Full setting only (``scale=1``; the preview leaves it
     out). On the benchmark: NADEC 4 % lower on the primary scenes and 5 % on the re-simulated
     ones, 4 % fewer wrong key pixels on the sample plate, about 10 ms a 1080p frame.
@@ -1888,7 +1890,7 @@ def superpixel(
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     connected : bool, optional
         SLIC: run its connectivity step, so that every superpixel is one 4-connected region
-        (``enforce_connectivity``); default True (False with ``preview``, about 4 ms less at
+        (``enforce_connectivity``; ``refine_edges`` then moves pixels at depth edges); default True (False with ``preview``, about 4 ms less at
         1080p for the same quality). The other engines always return connected superpixels.
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
