@@ -85,7 +85,7 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     It then takes that superpixel's surface at the pixel (so no in-between depth is ever made)
     and its confidence, and the returned labels follow (so a few superpixels may end up touching
     a moved pixel only diagonally: 55 of 14,347 are no longer 4-connected on the sample plate;
-    taking 4-neighbours only halves that and costs as much NADEC). ``refine_edges`` passes (Jacobi), each
+    joining 4-neighbours only would leave 22, at slightly more NADEC and wrong key pixels). ``refine_edges`` passes (Jacobi), each
     moving an edge by at most one pixel. Full setting only (``scale=1``; the preview leaves it
     out). On the benchmark: NADEC 4 % lower on the primary scenes and 5 % on the re-simulated
     ones, 4 % fewer wrong key pixels on the sample plate, about 10 ms a 1080p frame.
