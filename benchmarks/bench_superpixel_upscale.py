@@ -61,7 +61,7 @@ from depthkey import bench  # noqa: E402
 from depthkey.key import key_depth  # noqa: E402
 from depthkey.metrics import flying_pixel_rate  # noqa: E402
 from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
-from depthkey.upscale.superpixel import ITERATIONS, PAPER, PREVIEW  # noqa: E402
+from depthkey.upscale.superpixel import ITERATIONS, PAPER, PREVIEW, SPLIT_FOOTPRINTS  # noqa: E402
 
 VARIANTS = {
     "paper": dict(PAPER),
@@ -536,8 +536,8 @@ def main(argv=None) -> int:
         "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
         "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
         "pixel-level edge refinement (`refine_edges=2`); "
-        "`ambiguous=\"auto\"` splits bimodal superpixels only when they cover 4 ToF pixels or more, so not at this "
-        "count), and `default+split` adds the split. key err % = pixels of the sample plate whose "
+        f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
+        "more, so not at this count), and `default+split` adds the split. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
         "from the ground truth's.",
         "",

@@ -85,10 +85,11 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     It then takes that superpixel's surface at the pixel (so no in-between depth is ever made)
     and its confidence, and the returned labels follow (so a few superpixels may end up touching
     a moved pixel only diagonally: 55 of 14,347 are no longer 4-connected on the sample plate;
-    joining 4-neighbours only would leave 22, at slightly more NADEC and wrong key pixels). ``refine_edges`` passes (Jacobi), each
-    moving an edge by at most one pixel. Full setting only (``scale=1``; the preview leaves it
-    out). On the benchmark: NADEC 4 % lower on the primary scenes and 5 % on the re-simulated
-    ones, 4 % fewer wrong key pixels on the sample plate, about 10 ms a 1080p frame.
+    joining 4-neighbours only would leave 22, at slightly more NADEC and wrong key pixels).
+    ``refine_edges`` passes (Jacobi), each moving an edge by at most one pixel. Full setting
+    only (``scale=1``; the preview leaves it out). On the benchmark: NADEC 4 % lower on the
+    primary scenes and 5 % on the re-simulated ones, 4 % fewer wrong key pixels on the sample
+    plate, about 10 ms a 1080p frame.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -1372,10 +1373,10 @@ def _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_si
                nl, nz, nc):  # pragma: no cover - numba
     """One pass over the band: a pixel next to another superpixel on another surface joins
     the candidate (its own superpixel, or one of the 3x3 neighbourhood on another surface)
-    whose pixels in the surrounding window are nearest in mean L*a*b* colour, taking that
-    superpixel's surface at the pixel (the neighbour's depth where the neighbour does not
-    carry its own superpixel's surface) and the neighbour's confidence. Results in
-    ``nl``/``nz``/``nc`` (Jacobi)."""
+    whose undisputed pixels (outside the band) in the ``2 R + 1`` window are nearest in mean
+    L*a*b* colour (another by more than ``margin``), taking that superpixel's surface at the
+    pixel (the neighbour's depth where the neighbour does not carry its own superpixel's
+    surface) and the neighbour's confidence. Results in ``nl``/``nz``/``nc`` (Jacobi)."""
     n = ys.shape[0]
     n_chunks = (n + 1023) // 1024
     for ch in prange(n_chunks):
@@ -1890,8 +1891,9 @@ def superpixel(
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     connected : bool, optional
         SLIC: run its connectivity step, so that every superpixel is one 4-connected region
-        (``enforce_connectivity``; ``refine_edges`` then moves pixels at depth edges); default True (False with ``preview``, about 4 ms less at
-        1080p for the same quality). The other engines always return connected superpixels.
+        (``enforce_connectivity``; ``refine_edges`` then moves pixels at depth edges); default
+        True (False with ``preview``, about 4 ms less at 1080p for the same quality). The other
+        engines always return connected superpixels.
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
         default :data:`ITERATIONS` (SLIC: 5), else the engine's (1 with ``preview``).
@@ -1954,8 +1956,8 @@ def superpixel(
     scale = int(check_number("scale", scale, low=1, high=8, integer=True))
     if connected is None:
         connected = PREVIEW["connected"] if preview else True
-    if refine_edges is None:
-        refine_edges = PREVIEW["refine_edges"] if preview or scale > 1 else 2
+    if refine_edges is None:  # the refinement needs the full-resolution label map
+        refine_edges = PREVIEW["refine_edges"] if preview else (0 if scale > 1 else 2)
     refine_edges = int(check_number("refine_edges", refine_edges, low=0, high=8, integer=True))
     if refine_edges and scale > 1:
         raise ParameterError(f"refine_edges: the pixel-level edge refinement needs scale=1, found scale={scale} "
