@@ -14,7 +14,9 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
       3-sigma intervals come from the bicubic base, not from the truth), and the flying-pixel
       rate of the ground truth plus Gaussian noise of the method's own smooth-surface RMSE
-      (what "no flying pixels beyond the noise" can mean).
+      (what "no flying pixels beyond the noise" can mean);
+    * where the default's NADEC failures lie (the first pixel outside the object, and whether its
+      colour is the object's; farther than 3 px) and its orphan rate per scene.
     Primary scenes: the sample plate and Middlebury with simulated ToF (x8, x16); the
     provided noisy inputs (block means of the ground truth in disparity plus noise: mixed at the
     edges linearly, not as phasors) are reported separately. ``--seeds`` adds the
@@ -59,7 +61,7 @@ if str(REPO) not in sys.path:
 
 from depthkey import bench  # noqa: E402
 from depthkey.key import key_depth  # noqa: E402
-from depthkey.metrics import flying_pixel_rate  # noqa: E402
+from depthkey.metrics import flying_pixel_rate, nadec  # noqa: E402
 from depthkey.upscale import UPSCALE_METHODS, upscale  # noqa: E402
 from depthkey.upscale.superpixel import ITERATIONS, PAPER, PREVIEW, SPLIT_FOOTPRINTS  # noqa: E402
 
@@ -135,7 +137,7 @@ def evaluate(scenes, methods, variants):
     return rows
 
 
-def oracle(scene):
+def oracle(scene, depth_labels=None):
     """The best depth any per-superpixel estimator can give with the default segmentation.
 
     Every superpixel of ``upscale(..., method="superpixel")`` (its own labels) gets the median of
@@ -143,15 +145,56 @@ def oracle(scene):
     """
     from scipy import ndimage
 
-    _, labels = upscale(scene.rgb, scene.grid, method="superpixel", return_labels=True)
+    _, labels = depth_labels or upscale(scene.rgb, scene.grid, method="superpixel", return_labels=True)
     ok = np.isfinite(scene.gt)
     n = int(labels.max()) + 1
     med = ndimage.median(np.where(ok, scene.gt, 0.0), labels=np.where(ok, labels, -1), index=np.arange(n))
     return np.nan_to_num(np.asarray(med, np.float32))[labels]
 
 
+def failure_sites(scene, depth):
+    """Where NADEC counts a depth false, by distance to the object mask's boundary.
+
+    Returns the number of false pixels over the scene's patches and the shares of them (a) in the
+    first pixel outside the object, (b) of those, the ones whose colour is nearer the object's
+    (the projection of the pixel's RGB on the line from the local background mean to the local
+    object mean, both taken 3-6 px from the boundary in a 15 px window, is above 1/2: a colour
+    method puts them on the object), (c) in the first pixel inside, (d) farther than 3 px.
+    """
+    from scipy import ndimage
+
+    m = scene.mask
+    sd = np.where(m, -np.round(ndimage.distance_transform_edt(m)), np.round(ndimage.distance_transform_edt(~m)))
+    rgb = scene.rgb.astype(np.float64)
+
+    def local_mean(ring):
+        den = np.maximum(ndimage.uniform_filter(ring.astype(np.float64), 15), 1e-9)
+        return np.stack([ndimage.uniform_filter(rgb[..., c] * ring, 15) / den for c in range(3)], -1)
+
+    obj, bg = local_mean((sd <= -3) & (sd >= -6)), local_mean((sd >= 3) & (sd <= 6))
+    d = obj - bg
+    alpha = ((rgb - bg) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12)
+    bad = np.zeros(m.shape, bool)
+    for p in scene.patches:
+        r = nadec(depth, m, scene.base, patch=p)
+        y0, y1, x0, x1 = p
+        sl = (slice(y0, y1), slice(x0, x1))
+        z, mm = depth[sl], m[sl]
+        with np.errstate(invalid="ignore"):
+            ok = np.where(mm, np.abs(z - r.object_mu) <= 3 * r.object_sigma, np.abs(z - r.remainder_mu) <= 3 * r.remainder_sigma)
+        bad[sl] |= ~ok
+    n = int(bad.sum())
+    if n == 0:
+        return 0, np.nan, np.nan, np.nan, np.nan
+    out1 = bad & (sd == 1)
+    n1 = int(out1.sum())
+    return (n, n1 / n, float(np.mean(alpha[out1] > 0.5)) if n1 else np.nan,
+            int((bad & (sd == -1)).sum()) / n, int((bad & (np.abs(sd) > 3)).sum()) / n)
+
+
 def floors(scenes, rmse_smooth_by_scene):
-    """Per scene: GT NADEC, GT flying, GT + noise flying and orphan, the superpixel oracle's NADEC."""
+    """Per scene: GT NADEC, GT flying, GT + noise flying and orphan, the superpixel oracle's NADEC,
+    and where the default's NADEC failures lie (:func:`failure_sites`)."""
     out = {}
     for s in scenes:
         f = int(round(s.rgb.shape[1] / s.grid.shape[1]))
@@ -161,8 +204,36 @@ def floors(scenes, rmse_smooth_by_scene):
         fly = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         fly_gt = flying_pixel_rate(s.gt, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         orphan = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, rule="orphan")
-        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s)))
+        dl = upscale(s.rgb, s.grid, method="superpixel", return_labels=True)
+        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s, dl)),
+                       failure_sites(s, dl[0]))
     return out
+
+
+def sites_text(fl, rows, names):
+    """The paragraph under the per-scene floors: where the default's failures are."""
+    mid = [n for n in names if not n.startswith("sample-")]
+    if not mid:
+        return ""
+    tot = sum(fl[n][5][0] for n in mid)
+    out1 = sum(fl[n][5][0] * fl[n][5][1] for n in mid if fl[n][5][0])
+    col = sum(fl[n][5][0] * fl[n][5][1] * fl[n][5][2] for n in mid if fl[n][5][0] and fl[n][5][1])
+    far = sum(fl[n][5][0] * fl[n][5][4] for n in mid if fl[n][5][0])
+    orph = [rows["default"][n][5] for n in names]
+    worst = names[int(np.argmax(orph))]
+    return (
+        f"Where the default fails. On the Middlebury scenes, {100 * out1 / max(tot, 1):.0f} % of its NADEC failures "
+        f"({out1:.0f} of {tot} pixels) are the first pixel outside the object, and {100 * col / max(out1, 1):.0f} % of "
+        "those have the object's colour (nearer the local object mean than the background's): there the ground "
+        "truth's boundary lies a pixel inside the colour edge, and an upscaler that puts depth edges on colour "
+        f"edges counts them false. Another {100 * far / max(tot, 1):.0f} % lie more than 3 px from the boundary: small "
+        "regions whose colour matches the other side (the blob of a third surface, dark corners). "
+        f"The orphans are not spread evenly: `{worst}` holds {100 * max(orph):.2f} % of its edge band, "
+        f"{100 * max(orph) / max(sum(orph), 1e-12):.0f} % of the scenes' sum; on the sample plate they are the "
+        "backdrop behind the hair strands (ToF samples pulled forward beyond the 5 cm tolerance by strands a few "
+        "pixels wide, with no clean sample nearby) and the gaps between the hand's sticks, where every ToF sample "
+        "mixes stick and backdrop."
+    )
 
 
 def mean_of(rows, name, names, k):
@@ -526,6 +597,15 @@ def main(argv=None) -> int:
         "| GT + noise (default's smooth RMSE) flying % | " + " | ".join(f"{100 * fl[n][2]:.1f}" for n in names) + " |",
         "| GT + noise orphan % | " + " | ".join(f"{100 * fl[n][3]:.2f}" for n in names) + " |",
         "| superpixel oracle NADEC % | " + " | ".join(f"{100 * fl[n][4]:.2f}" for n in names) + " |",
+        "| default NADEC % | " + " | ".join(f"{100 * rows['default'][n][0]:.2f}" for n in names) + " |",
+        "| default: its NADEC failures in the first pixel outside the object, % of them | "
+        + " | ".join(f"{100 * fl[n][5][1]:.0f}" for n in names) + " |",
+        "| ... of those, with the object's colour, % | " + " | ".join(f"{100 * fl[n][5][2]:.0f}" for n in names) + " |",
+        "| default: its NADEC failures more than 3 px from the boundary, % of them | "
+        + " | ".join(f"{100 * fl[n][5][4]:.0f}" for n in names) + " |",
+        "| default orphan % | " + " | ".join(f"{100 * rows['default'][n][5]:.2f}" for n in names) + " |",
+        "",
+        sites_text(fl, rows, names),
         "",
         "## Quality: every method, and each extension alone on top of the paper",
         "",
