@@ -137,15 +137,14 @@ def evaluate(scenes, methods, variants):
     return rows
 
 
-def oracle(scene, depth_labels=None):
+def oracle(scene, labels):
     """The best depth any per-superpixel estimator can give with the default segmentation.
 
-    Every superpixel of ``upscale(..., method="superpixel")`` (its own labels) gets the median of
-    the ground truth under it: what remains wrong is where the superpixels cross depth edges.
+    Every superpixel of ``labels`` (those of ``upscale(..., method="superpixel")``) gets the median
+    of the ground truth under it: what remains wrong is where the superpixels cross depth edges.
     """
     from scipy import ndimage
 
-    _, labels = depth_labels or upscale(scene.rgb, scene.grid, method="superpixel", return_labels=True)
     ok = np.isfinite(scene.gt)
     n = int(labels.max()) + 1
     med = ndimage.median(np.where(ok, scene.gt, 0.0), labels=np.where(ok, labels, -1), index=np.arange(n))
@@ -159,7 +158,7 @@ def failure_sites(scene, depth):
     first pixel outside the object, (b) of those, the ones whose colour is nearer the object's
     (the projection of the pixel's RGB on the line from the local background mean to the local
     object mean, both taken 3-6 px from the boundary in a 15 px window, is above 1/2: a colour
-    method puts them on the object), (c) in the first pixel inside, (d) farther than 3 px.
+    method puts them on the object), (c) farther than 3 px.
     """
     from scipy import ndimage
 
@@ -175,21 +174,14 @@ def failure_sites(scene, depth):
     d = obj - bg
     alpha = ((rgb - bg) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12)
     bad = np.zeros(m.shape, bool)
-    for p in scene.patches:
-        r = nadec(depth, m, scene.base, patch=p)
-        y0, y1, x0, x1 = p
-        sl = (slice(y0, y1), slice(x0, x1))
-        z, mm = depth[sl], m[sl]
-        with np.errstate(invalid="ignore"):
-            ok = np.where(mm, np.abs(z - r.object_mu) <= 3 * r.object_sigma, np.abs(z - r.remainder_mu) <= 3 * r.remainder_sigma)
-        bad[sl] |= ~ok
+    for y0, y1, x0, x1 in scene.patches:
+        bad[y0:y1, x0:x1] |= nadec(depth, m, scene.base, patch=(y0, y1, x0, x1), return_map=True)[1]
     n = int(bad.sum())
     if n == 0:
-        return 0, np.nan, np.nan, np.nan, np.nan
+        return 0, np.nan, np.nan, np.nan
     out1 = bad & (sd == 1)
     n1 = int(out1.sum())
-    return (n, n1 / n, float(np.mean(alpha[out1] > 0.5)) if n1 else np.nan,
-            int((bad & (sd == -1)).sum()) / n, int((bad & (np.abs(sd) > 3)).sum()) / n)
+    return n, n1 / n, float(np.mean(alpha[out1] > 0.5)) if n1 else np.nan, int((bad & (np.abs(sd) > 3)).sum()) / n
 
 
 def floors(scenes, rmse_smooth_by_scene):
@@ -204,9 +196,9 @@ def floors(scenes, rmse_smooth_by_scene):
         fly = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         fly_gt = flying_pixel_rate(s.gt, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         orphan = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, rule="orphan")
-        dl = upscale(s.rgb, s.grid, method="superpixel", return_labels=True)
-        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s, dl)),
-                       failure_sites(s, dl[0]))
+        depth, labels = upscale(s.rgb, s.grid, method="superpixel", return_labels=True)
+        out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s, labels)),
+                       failure_sites(s, depth))
     return out
 
 
@@ -218,7 +210,7 @@ def sites_text(fl, rows, names):
     tot = sum(fl[n][5][0] for n in mid)
     out1 = sum(fl[n][5][0] * fl[n][5][1] for n in mid if fl[n][5][0])
     col = sum(fl[n][5][0] * fl[n][5][1] * fl[n][5][2] for n in mid if fl[n][5][0] and fl[n][5][1])
-    far = sum(fl[n][5][0] * fl[n][5][4] for n in mid if fl[n][5][0])
+    far = sum(fl[n][5][0] * fl[n][5][3] for n in mid if fl[n][5][0])
     orph = [rows["default"][n][5] for n in names]
     worst = names[int(np.argmax(orph))]
     return (
@@ -602,7 +594,7 @@ def main(argv=None) -> int:
         + " | ".join(f"{100 * fl[n][5][1]:.0f}" for n in names) + " |",
         "| ... of those, with the object's colour, % | " + " | ".join(f"{100 * fl[n][5][2]:.0f}" for n in names) + " |",
         "| default: its NADEC failures more than 3 px from the boundary, % of them | "
-        + " | ".join(f"{100 * fl[n][5][4]:.0f}" for n in names) + " |",
+        + " | ".join(f"{100 * fl[n][5][3]:.0f}" for n in names) + " |",
         "| default orphan % | " + " | ".join(f"{100 * rows['default'][n][5]:.2f}" for n in names) + " |",
         "",
         sites_text(fl, rows, names),

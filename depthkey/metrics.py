@@ -232,7 +232,8 @@ def _check_patch(patch, shape: tuple[int, int]) -> tuple[int, int, int, int]:
     return y0, y1, x0, x1
 
 
-def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = NADEC_MARGIN) -> NadecResult:
+def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = NADEC_MARGIN,
+          return_map: bool = False):
     """Noise-aware depth edge classification (NADEC) of a processed depth map.
 
     The rotoscoped ``mask`` splits the patch into the *object* (mask == 1) and the *remainder*
@@ -266,12 +267,16 @@ def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = N
         Growth of the default patch, pixels (default 24: two ToF pixels at 160 -> 1920). Ignored
         when ``patch`` is given. NADEC is normalised by the patch area, so values are only
         comparable between methods evaluated on the same patch.
+    return_map : bool, optional
+        Also return the patch's map of false pixels.
 
     Returns
     -------
     NadecResult
         ``nadec`` (fraction), ``fn``, ``fp``, counts, the interval statistics and the patch.
         ``float(result)`` is the NADEC value.
+    false : (y1 - y0, x1 - x0) bool array
+        Only if ``return_map``: the pixels of the patch counted in ``fn`` or ``fp``.
 
     Raises
     ------
@@ -310,6 +315,8 @@ def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = N
     m_full = _bool_map("mask", mask)
     _same_shape("mask", m_full, "depth", depth)
     sigmas = _number("sigmas", sigmas, minimum=0.0, strict=True)
+    if not isinstance(return_map, (bool, np.bool_)):
+        raise ParameterError(f"return_map: expected a bool, found {return_map!r}")
     if patch is None:
         margin = _integer("margin", margin, minimum=0)
         if not m_full.any():
@@ -340,7 +347,7 @@ def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = N
         ok_r = np.abs(d[~m] - mu_r) <= sigmas * sd_r
     fn = n_obj - int(np.count_nonzero(ok_o))
     fp = n_rem - int(np.count_nonzero(ok_r))
-    return NadecResult(
+    res = NadecResult(
         nadec=(fn + fp) / n,
         fn=fn,
         fp=fp,
@@ -354,6 +361,12 @@ def nadec(depth, mask, base, *, patch=None, sigmas: float = 3.0, margin: int = N
         remainder_sigma=sd_r,
         patch=(y0, y1, x0, x1),
     )
+    if not return_map:
+        return res
+    false = np.zeros(m.shape, bool)
+    false[m] = ~ok_o
+    false[~m] = ~ok_r
+    return res, false
 
 
 # --------------------------------------------------------------------------------------------

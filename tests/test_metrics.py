@@ -67,6 +67,21 @@ def test_nadec_hand_computed():
     np.testing.assert_array_equal(depth, before)  # input untouched
 
 
+def test_nadec_map_marks_the_false_pixels():
+    depth, mask, base = _nadec_scene()
+    res, false = nadec(depth, mask, base, patch=(0, 6, 0, 6), return_map=True)
+    assert false.shape == (6, 6) and false.dtype == bool
+    expected = np.zeros((6, 6), bool)
+    expected[0, 2] = expected[5, 0] = True  # f_n (the NaN is one)
+    expected[2, 3] = expected[4, 3] = True  # f_p; (3, 3) lies in its own interval
+    np.testing.assert_array_equal(false, expected)
+    assert int(false.sum()) == res.fn + res.fp == 4
+    _, sub = nadec(depth, mask, base, patch=(1, 6, 1, 5), return_map=True)
+    np.testing.assert_array_equal(sub, expected[1:6, 1:5])
+    with pytest.raises(ParameterError, match="return_map"):
+        nadec(depth, mask, base, return_map="yes")
+
+
 def test_nadec_default_patch_is_grown_bounding_box():
     depth, mask, base = _nadec_scene()
     # bbox of the object = rows 0-5, cols 0-2; grown by 24 px and clipped -> the whole 6x6 image
