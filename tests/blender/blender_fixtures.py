@@ -20,6 +20,18 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 
+def ensure_camera(scene):
+    """Give ``scene`` a camera: Blender 4.2 / 4.5 refuse to render without one, even when only the
+    compositor draws the image (5.0 renders such a scene)."""
+    import bpy
+
+    if scene.camera is None:
+        cam = bpy.data.objects.new("test camera", bpy.data.cameras.new("test camera"))
+        scene.collection.objects.link(cam)
+        scene.camera = cam
+    return scene.camera
+
+
 @pytest.fixture(scope="session")
 def addon():
     """The add-on, registered for the session (from the source tree, as Blender loads an extension)."""

@@ -12,7 +12,7 @@ from pathlib import Path  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "samples" / "studio.1001.exr"
 
-from blender_fixtures import addon, composite_blend, fresh  # noqa: E402,F401 - pytest fixtures
+from blender_fixtures import addon, composite_blend, ensure_camera, fresh  # noqa: E402,F401 - pytest fixtures
 
 import depthkey  # noqa: E402
 
@@ -32,6 +32,7 @@ def _render_group(tmp_path, result_exr, key, values, output, size):
     scene.render.resolution_x, scene.render.resolution_y = size
     scene.render.resolution_percentage = 100
     compat.standard_view(scene)
+    ensure_camera(scene)
     tree = compat.compositor_tree(scene, create=True)
     image = results.load_image(str(result_exr))
     sockets = results.add_result_nodes(tree, image, scale=False)

@@ -32,9 +32,26 @@ def _read(path):
     return px
 
 
-def _blocks(a):
+def _blocks(a, reduce=np.mean):
     h, w = a.shape[0] // SCALE, a.shape[1] // SCALE
-    return a.reshape(h, SCALE, w, SCALE, *a.shape[2:]).mean(axis=(1, 3))
+    return reduce(a.reshape(h, SCALE, w, SCALE, *a.shape[2:]), axis=(1, 3))
+
+
+#: Output pixels a scaled-down plate may lie off its place: Blender 4.2's Scale node (render size)
+#: puts it up to one output pixel down-left at 10 % (measured: 0.75 px down, 1 px left; 0.15 px at
+#: 25 %, none at 100 %); 4.5 and 5.0 average each block in place.
+REACH = 1 if bpy.app.version < (4, 5, 0) else 0
+
+
+def _within_blocks(got, plate_rgb, where, tol=0.01):
+    """True where the rendered pixel lies, per channel, within the range of its block of the plate
+    (what any downscaling filter gives), or of the blocks within ``REACH`` of it."""
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    size = (2 * REACH + 1, 2 * REACH + 1, 1)
+    lo = minimum_filter(_blocks(plate_rgb, np.min), size=size)[where]
+    hi = maximum_filter(_blocks(plate_rgb, np.max), size=size)[where]
+    return np.all((got >= lo - tol) & (got <= hi + tol), axis=1)
 
 
 def test_sample_composite_puts_the_cg_between_actor_and_backdrop(composite_blend, tmp_path):
@@ -53,7 +70,6 @@ def test_sample_composite_puts_the_cg_between_actor_and_backdrop(composite_blend
     plate = depthkey.read_plate(SAMPLE)
     actor = _blocks(plate.ground_truth["mask.actor"]) == 1
     backdrop = _blocks(plate.ground_truth["mask.backdrop"]) == 1
-    rgb = _blocks(plate.rgb)
     # the sphere's disc in the output raster (shrunk by 20 %: away from its antialiased rim)
     u, v = mcb.SPHERE_PIXEL
     rad = mcb.FX * mcb.SPHERE_RADIUS / mcb.SPHERE_DEPTH / SCALE
@@ -68,13 +84,15 @@ def test_sample_composite_puts_the_cg_between_actor_and_backdrop(composite_blend
     cg = np.array(mcb.CG_COLOR, np.float32)
     # in front of the CG: the actor, as in the plate
     got = px[actor_in][:, :3]
-    assert np.abs(got - rgb[actor_in]).max() < 0.15 * rgb[actor_in].max()
+    assert _within_blocks(got, plate.rgb, actor_in).all()
     assert np.all(np.abs(got - cg).max(axis=1) > 0.5)
     # behind the CG: the backdrop is covered by the sphere's colour
     assert np.abs(px[backdrop_in][:, :3] - cg).max() < 1e-3
     # outside the disc the plate shows through unchanged
     far = ~((xx - u / SCALE) ** 2 + (yy - v / SCALE) ** 2 < (1.3 * rad) ** 2) & backdrop
-    assert np.abs(px[far][:, :3] - rgb[far]).max() < 0.2 * rgb[far].max()
+    if REACH:  # a plate moved in from the frame's edge leaves the edge pixels empty
+        far[:REACH], far[-REACH:], far[:, :REACH], far[:, -REACH:] = False, False, False, False
+    assert _within_blocks(px[far][:, :3], plate.rgb, far).all()
 
 
 def test_render_fails_with_exit_status_1(composite_blend, tmp_path, capsys):
