@@ -6,11 +6,17 @@ PIP    := $(PY) -m pip
 DEMO_PLATE := samples/studio.1001.exr
 DEMO_OUT   := out/demo
 
-.PHONY: demo test bench install install-test sample addon clean help
+# The add-on is also tested on the Blender LTS releases it supports, each in a venv of its own
+# (bpy pins one Blender per install); these run the tests that import bpy.
+LTS        := 42 45
+LTS_TESTS  := tests/blender tests/test_layers.py tests/test_samples.py tests/test_import.py
+
+.PHONY: demo test test-lts bench install install-test sample addon clean help
 
 help:
 	@echo "make demo    - create .venv, install depthkey, process the sample plate into $(DEMO_OUT)/"
-	@echo "make test    - install the test extras (incl. Blender's bpy module) and run the whole suite"
+	@echo "make test    - install the test extras (incl. Blender's bpy module) and run the whole suite,"
+	@echo "               then the add-on's tests again on Blender 4.2 LTS and 4.5 LTS (bpy venvs .venv-blender42/45)"
 	@echo "make bench   - run the benchmarks, results in benchmarks/results/"
 	@echo "make sample  - re-render the sample plate with Blender (bpy) and the ToF simulator"
 	@echo "make addon   - build the Blender extension zip into dist/ (bundles its wheels)"
@@ -28,6 +34,12 @@ $(VENV)/.test: $(VENV)/.created pyproject.toml
 	$(PIP) install --quiet -e ".[test]"
 	@touch $@ $(VENV)/.core
 
+.venv-blender%/.test: pyproject.toml
+	$(PYTHON) -m venv .venv-blender$*
+	.venv-blender$*/bin/python -m pip install --quiet --upgrade "pip>=23.2"
+	.venv-blender$*/bin/python -m pip install --quiet -e ".[test-blender$*]"
+	@touch $@
+
 install: $(VENV)/.core
 install-test: $(VENV)/.test
 
@@ -40,6 +52,11 @@ demo: $(VENV)/.core
 
 test: $(VENV)/.test
 	$(PY) -m pytest -q
+	$(MAKE) test-lts
+
+test-lts: $(foreach v,$(LTS),.venv-blender$(v)/.test)
+	@for v in $(LTS); do echo "add-on tests on bpy $$(.venv-blender$$v/bin/python -c 'import bpy; print(bpy.app.version_string)')"; \
+		.venv-blender$$v/bin/python -m pytest -q -p no:cacheprovider $(LTS_TESTS) || exit 1; done
 
 bench: $(VENV)/.test
 	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/depthkey bench

@@ -15,8 +15,10 @@ Scale to render size        ``space``, ``frame_method`` props    ``Type`` / ``Fr
 multilayer EXR output       ``file_format`` only                 ``media_type`` then ``file_format``
 ==========================  ===================================  ====================================
 
-The 4.2 / 4.5 branches follow those versions' Python API; the test suite runs on 5.0 (the ``bpy``
-module of CI).
+``make test`` runs the add-on's tests on all three (``bpy`` 5.0.1, 4.5.17 and 4.2.23). Two
+behaviours differ that need no branch here: 4.2 / 4.5 render only with a camera in the scene, and
+4.2's Scale node puts a plate scaled down to a render percentage below 100 % up to one output pixel
+off (the tests allow for it).
 """
 
 from __future__ import annotations
