@@ -15,10 +15,10 @@ Scale to render size        ``space``, ``frame_method`` props    ``Type`` / ``Fr
 multilayer EXR output       ``file_format`` only                 ``media_type`` then ``file_format``
 ==========================  ===================================  ====================================
 
-``make test`` runs the add-on's tests on all three (``bpy`` 5.0.1, 4.5.17 and 4.2.23). Two
-behaviours differ that need no branch here: 4.2 / 4.5 render only with a camera in the scene, and
-4.2's Scale node puts a plate scaled down to a render percentage below 100 % up to one output pixel
-off (the tests allow for it).
+``make test`` runs the add-on's tests on all three (``bpy`` 5.0.1, 4.5.17 and 4.2.23). Two more
+differences found there: 4.2 / 4.5 render only with a camera in the scene, even when the compositor
+alone makes the image (:func:`render_needs_camera`), and 4.2's Scale node puts a plate scaled down
+to a render percentage below 100 % up to one output pixel off (the tests allow for it).
 """
 
 from __future__ import annotations
@@ -38,6 +38,16 @@ def version() -> tuple[int, int, int]:
 
 #: ``StringProperty`` options for paths that may start with ``//`` (the flag exists from 4.5 on).
 PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if tuple(bpy.app.version) >= (4, 5, 0) else set()
+
+
+def render_needs_camera(scene) -> bool:
+    """True when rendering ``scene`` needs a camera: always in 4.2 / 4.5, and in 5.0 when its
+    compositor renders the scene's layers (a Render Layers node); measured with ``bpy`` 4.2.23,
+    4.5.17 and 5.0.1 ("Cannot render, no camera")."""
+    if not has_group_compositor():
+        return True
+    tree = compositor_tree(scene)
+    return tree is None or any(n.bl_idname == node_type("render_layers") for n in tree.nodes)
 
 
 def has_group_compositor() -> bool:
@@ -76,6 +86,13 @@ def final_output_socket(tree):
     node = next((n for n in tree.nodes if n.bl_idname == "CompositorNodeComposite"), None)
     node = node or tree.nodes.new("CompositorNodeComposite")
     return node.inputs["Image"]
+
+
+def final_output_linked(tree) -> bool:
+    """True when something feeds the compositor's final image (without it Blender writes the bare
+    render, not the composite)."""
+    kind = "NodeGroupOutput" if has_group_compositor() else "CompositorNodeComposite"
+    return any(n.bl_idname == kind and n.inputs and n.inputs[0].is_linked for n in tree.nodes)
 
 
 _NODE_TYPES = {

@@ -123,6 +123,21 @@ def _feed(bpy, scene, result: str, args) -> None:
     compat.enable_compositing(scene)
 
 
+def _check_scene(bpy, scene) -> None:
+    """What would make every frame fail, or render without the composite: found before any plate is processed."""
+    name = bpy.data.filepath or "the scene"
+    tree = compat.compositor_tree(scene)
+    if tree is None:
+        raise RenderError(f"{name}: has no compositor node tree")
+    if not compat.final_output_linked(tree):
+        what = "Group Output" if compat.has_group_compositor() else "Composite"
+        raise RenderError(f"{name}: its compositor has no linked {what} node, so the render would be written "
+                          "without the composite")
+    if scene.camera is None and compat.render_needs_camera(scene):  # (a camera object alone is not enough)
+        raise RenderError(f"{name}: scene '{scene.name}' has no camera, and Blender {bpy.app.version_string} "
+                          "renders this compositor only with one (set the scene's camera)")
+
+
 def run(args) -> int:
     import bpy
 
@@ -132,6 +147,7 @@ def run(args) -> int:
             raise RenderError(f"{args.scene}: .blend not found")
         bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.scene))
     scene = bpy.context.scene
+    _check_scene(bpy, scene)
     if (args.near is None) != (args.far is None):
         raise RenderError("--near and --far go together (metres)")
     wanted = _frames(args, scene)
@@ -171,6 +187,8 @@ def run(args) -> int:
         scene.render.filepath = target
         try:
             bpy.ops.render.render(write_still=True)
+        except RuntimeError as exc:  # Blender's own report ("Error: ..."): the user's to act on
+            raise RenderError(f"frame {f}: Blender did not render: {str(exc).strip().removeprefix('Error: ')}") from None
         finally:
             scene.render.filepath = out_pattern
         if not os.path.isfile(target):

@@ -110,6 +110,38 @@ def test_render_fails_with_exit_status_1(composite_blend, tmp_path, capsys):
     assert not list(tmp_path.glob("r.*"))
 
 
+def _broken_copy(blend, path, how):
+    from blender_addon import compat
+
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    scene = bpy.context.scene
+    if how == "no camera":
+        scene.camera = None  # the camera object stays: Blender does not pick it by itself
+    else:
+        tree = compat.compositor_tree(scene)
+        for node in [n for n in tree.nodes if n.bl_idname in ("CompositorNodeComposite", "NodeGroupOutput")]:
+            tree.nodes.remove(node)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    return path
+
+
+@pytest.mark.parametrize("how, message", [("no camera", "has no camera"),
+                                          ("no output", "so the render would be written without the composite")])
+def test_render_refuses_a_scene_that_cannot_composite(composite_blend, tmp_path, capsys, how, message):
+    """Checked before any plate is processed: one line, exit status 1, nothing written."""
+    _, blend = composite_blend
+    from blender_addon import render
+
+    broken = _broken_copy(blend, tmp_path / "broken.blend", how)
+    out = tmp_path / "out" / "r.####.exr"
+    code = render.main(["--scene", str(broken), "--plate", str(SAMPLE), "--out", str(out), "--percentage", "5",
+                        "--samples", "1"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert message in err and "broken.blend" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.skipif(os.environ.get("DEPTHKEY_TEST_SCRIPT_MODE") == "0", reason="disabled")
 def test_render_py_runs_as_a_script(composite_blend, tmp_path):
     """``blender -P blender_addon/render.py -- ...`` style: the file run as __main__, exit status passed on."""
