@@ -110,11 +110,16 @@ def test_depth_key_group_renders_the_core_key(fresh, tmp_path):
         assert np.abs(got - want).max() < 1e-4
 
 
-def test_process_plate_operator(fresh, tmp_path):
+def test_process_plate_operator(fresh, tmp_path, capfd):
     from blender_addon import compat, results
 
+    capfd.readouterr()
     assert bpy.ops.depthkey.process_plate(filepath=str(SAMPLE), output_dir=str(tmp_path), near=1.2, far=2.05,
                                           synchronous=True) == {"FINISHED"}
+    # the empty scene has no camera: 4.2 / 4.5 would not render it, 5.0 renders a compositor without Render Layers
+    reports = capfd.readouterr().out
+    assert "depthkey: processed 1 frame(s)" in reports
+    assert ("the scene has no camera" in reports) == (bpy.app.version < (5, 0, 0))
     out = tmp_path / "studio.depthkey.1001.exr"
     assert out.is_file()
     image = results.result_images()[0]
