@@ -17,7 +17,7 @@ multilayer EXR output       ``file_format`` only                 ``media_type`` 
 
 ``make test`` runs the add-on's tests on all three (``bpy`` 5.0.1, 4.5.17 and 4.2.23). Two more
 differences found there: 4.2 / 4.5 render only with a camera in the scene, even when the compositor
-alone makes the image (:func:`render_needs_camera`), and 4.2's Scale node puts a plate scaled down
+alone makes the image (:func:`missing_camera`), and 4.2's Scale node puts a plate scaled down
 to a render percentage below 100 % up to one output pixel off (the tests allow for it).
 """
 
@@ -40,10 +40,13 @@ def version() -> tuple[int, int, int]:
 PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if tuple(bpy.app.version) >= (4, 5, 0) else set()
 
 
-def render_needs_camera(scene) -> bool:
-    """True when rendering ``scene`` needs a camera: always in 4.2 / 4.5, and in 5.0 when its
-    compositor renders the scene's layers (a Render Layers node); measured with ``bpy`` 4.2.23,
-    4.5.17 and 5.0.1 ("Cannot render, no camera")."""
+def missing_camera(scene) -> bool:
+    """True when ``scene`` has no camera and rendering it needs one: always in 4.2 / 4.5, and in
+    5.0 when its compositor renders the scene's layers (a Render Layers node); measured with
+    ``bpy`` 4.2.23, 4.5.17 and 5.0.1 ("Cannot render, no camera"). A camera object in the scene is
+    not enough: ``scene.camera`` must be set."""
+    if scene.camera is not None:
+        return False
     if not has_group_compositor():
         return True
     tree = compositor_tree(scene)
@@ -75,23 +78,25 @@ def enable_compositing(scene) -> None:
         scene.use_nodes = True
 
 
+def _final_output_type() -> str:
+    return "NodeGroupOutput" if has_group_compositor() else "CompositorNodeComposite"
+
+
 def final_output_socket(tree):
     """The input socket that receives the final image (made when missing)."""
+    kind = _final_output_type()
+    if has_group_compositor() and not any(i.item_type == "SOCKET" and i.in_out == "OUTPUT" for i in tree.interface.items_tree):
+        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+    node = next((n for n in tree.nodes if n.bl_idname == kind), None) or tree.nodes.new(kind)
     if has_group_compositor():
-        if not any(i.item_type == "SOCKET" and i.in_out == "OUTPUT" for i in tree.interface.items_tree):
-            tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-        node = next((n for n in tree.nodes if n.bl_idname == "NodeGroupOutput"), None) or tree.nodes.new("NodeGroupOutput")
         node.is_active_output = True
-        return node.inputs[0]
-    node = next((n for n in tree.nodes if n.bl_idname == "CompositorNodeComposite"), None)
-    node = node or tree.nodes.new("CompositorNodeComposite")
-    return node.inputs["Image"]
+    return node.inputs[0]
 
 
 def final_output_linked(tree) -> bool:
     """True when something feeds the compositor's final image (without it Blender writes the bare
     render, not the composite)."""
-    kind = "NodeGroupOutput" if has_group_compositor() else "CompositorNodeComposite"
+    kind = _final_output_type()
     return any(n.bl_idname == kind and n.inputs and n.inputs[0].is_linked for n in tree.nodes)
 
 

@@ -268,7 +268,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         self._add_to_tree(context, plan)
         where = os.path.dirname(plan[0][2])
         self.report({"INFO"}, f"depthkey: processed {len(plan)} frame(s) into {where}")
-        if context.scene.camera is None and compat.render_needs_camera(context.scene):
+        if compat.missing_camera(context.scene):
             self.report({"WARNING"}, f"depthkey: the scene has no camera; Blender {bpy.app.version_string} "
                                      "renders this compositor only with one")
         return {"FINISHED"}

@@ -110,9 +110,7 @@ def _feed(bpy, scene, result: str, args) -> None:
         image.source = "FILE"
         image.filepath = result
         image.reload()
-    tree = compat.compositor_tree(scene)
-    if tree is None:
-        raise RenderError(f"{bpy.data.filepath or 'the scene'}: has no compositor node tree")
+    tree = compat.compositor_tree(scene)  # there is one: _check_scene
     values = {"Near": args.near, "Far": args.far, "Softness": args.softness, "Invert": 1.0 if args.invert else None}
     for node in tree.nodes:
         group = getattr(node, "node_tree", None)
@@ -130,10 +128,9 @@ def _check_scene(bpy, scene) -> None:
     if tree is None:
         raise RenderError(f"{name}: has no compositor node tree")
     if not compat.final_output_linked(tree):
-        what = "Group Output" if compat.has_group_compositor() else "Composite"
-        raise RenderError(f"{name}: its compositor has no linked {what} node, so the render would be written "
-                          "without the composite")
-    if scene.camera is None and compat.render_needs_camera(scene):  # (a camera object alone is not enough)
+        raise RenderError(f"{name}: its compositor's final output (Composite / Group Output node) is missing or "
+                          "unlinked, so the render would be written without the composite")
+    if compat.missing_camera(scene):
         raise RenderError(f"{name}: scene '{scene.name}' has no camera, and Blender {bpy.app.version_string} "
                           "renders this compositor only with one (set the scene's camera)")
 
