@@ -9,7 +9,7 @@ from typing import Iterator
 
 from .errors import OutputError
 
-__all__ = ["atomic_output", "check_writable"]
+__all__ = ["atomic_output", "check_distinct", "check_extension", "check_writable"]
 
 
 def check_writable(path: str | os.PathLike) -> str:
@@ -23,6 +23,62 @@ def check_writable(path: str | os.PathLike) -> str:
     if os.path.isdir(path):
         raise OutputError(f"{path}: output path is a folder, expected a file name")
     return path
+
+
+def check_extension(path: str | os.PathLike, extensions: tuple[str, ...], what: str) -> str:
+    """Return ``path`` if its extension is one of ``extensions`` (lower case, with the dot), else raise.
+
+    ``what`` names the file in the message (``"result EXR"``): an output named ``shot.png`` for an
+    EXR writer would otherwise be written in whatever format the name implies, or fail later.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1]
+    if ext.lower() not in extensions:
+        found = f"'{ext}'" if ext else "no extension"
+        raise OutputError(f"{path}: the {what} needs a {' or '.join(extensions)} file name, found {found}")
+    return path
+
+
+def _identities(path: str) -> list:
+    """Keys under which two names of one file meet: the resolved path and, for an existing file,
+    its device and inode (hard links, case-insensitive file systems)."""
+    keys: list = [os.path.normcase(os.path.realpath(path))]
+    try:
+        st = os.stat(path)
+        keys.append((st.st_dev, st.st_ino))
+    except OSError:  # does not exist (yet)
+        pass
+    return keys
+
+
+def check_distinct(outputs, inputs) -> None:
+    """Raise :class:`OutputError` if an output would overwrite an input or another output.
+
+    ``outputs`` / ``inputs`` map a role (``"result EXR"``, ``"plate"``) to a path, as a dict or
+    as (role, path) pairs (a role may repeat: every plate of a sequence); ``None`` paths are
+    skipped. Paths are compared after resolving links, so ``./shot.exr``,
+    ``/abs/shot.exr`` and a symbolic or hard link to it are the same file. Linear in the number
+    of paths (a frame range's plates and renders).
+    """
+    seen: dict = {}
+    for role, p in (inputs.items() if hasattr(inputs, "items") else inputs):
+        if p is not None:
+            for k in _identities(os.fspath(p)):
+                seen.setdefault(k, ("input", role, os.fspath(p)))
+    for role, p in (outputs.items() if hasattr(outputs, "items") else outputs):
+        if p is None:
+            continue
+        path = os.fspath(p)
+        keys = _identities(path)
+        for k in keys:
+            if k in seen:
+                kind, other_role, other = seen[k]
+                if kind == "input":
+                    raise OutputError(f"{path}: the {role} would overwrite the input {other_role} {other}; "
+                                      "choose another output name")
+                raise OutputError(f"{path}: given as both the {other_role} and the {role}; choose two names")
+        for k in keys:
+            seen[k] = ("output", role, path)
 
 
 @contextlib.contextmanager

@@ -51,7 +51,7 @@ from typing import Any, Mapping
 import numpy as np
 from numba import njit, prange
 
-from ._io import atomic_output, check_writable
+from ._io import atomic_output, check_extension, check_writable
 from .errors import OutputError, ParameterError, PlateError
 from .key import _as_labels, _as_rgb, _check_number, check_depth, edge_coverage, label_edges, superpixel_means
 
@@ -927,9 +927,9 @@ def write_deep_image(
     ParameterError
         Unknown compression, inconsistent sample tables, unsupported channel dtypes.
     OutputError
-        The output folder does not exist or is not writable.
+        The name does not end in ``.exr``, or the output folder does not exist or is not writable.
     """
-    final = check_writable(path)
+    final = check_writable(check_extension(path, (".exr",), "deep EXR"))
     _check_write_args(compression, level)
     if image.state not in DEEP_IMAGE_STATES:
         raise ParameterError(f"state must be one of {', '.join(DEEP_IMAGE_STATES)}, found {image.state!r}")
@@ -1086,7 +1086,8 @@ def write_deep(
     ParameterError
         Bad shapes or values (see :func:`deep_samples`).
     OutputError
-        Output folder missing or not writable (checked before any work; no partial file).
+        A name not ending in ``.exr``, or the output folder missing or not writable (checked
+        before any work; no partial file).
     """
     check_writable(path)
     _check_write_args(compression, level)

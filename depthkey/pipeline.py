@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .calib import sidecar_path
 from .errors import ParameterError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
@@ -136,6 +137,10 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
                        depth_layers=slices)
 
 
+#: Extensions of ``process_file``'s preview image (written by OpenCV, format from the name).
+PREVIEW_EXTENSIONS = (".png", ".jpg", ".jpeg")
+
+
 def output_paths(out_path: str | os.PathLike, config: ProcessConfig) -> dict[str, str]:
     """The files ``process_file`` writes for ``out_path``: the result EXR and, with ``deep``, ``<stem>.deep.exr``."""
     out = os.fspath(out_path)
@@ -158,13 +163,21 @@ def process_file(
 
     Returns a dict of what was written (``{'exr': path, 'deep': path, 'preview': path}``).
     """
-    from ._io import check_writable
+    from ._io import check_distinct, check_extension, check_writable
 
     config = config or ProcessConfig()
     config.validate()
     targets = output_paths(out_path, config)
+    # fail before the work, not after it: names, folders, and never an input overwritten
+    check_extension(targets["exr"], (".exr",), "result EXR")
+    if preview is not None:
+        check_extension(preview, PREVIEW_EXTENSIONS, "preview image")
     for path in list(targets.values()) + ([os.fspath(preview)] if preview is not None else []):
-        check_writable(path)  # fail before the work, not after it
+        check_writable(path)
+    outputs = {"result EXR": targets["exr"], "deep EXR": targets.get("deep"), "preview image": preview}
+    sidecar = sidecar_path(plate_path)
+    check_distinct(outputs, {"plate": plate_path, "calibration": calibration,
+                             "calibration sidecar": sidecar if os.path.exists(sidecar) else None})
     plate = read_plate(plate_path, calibration=calibration)
     result = process_plate(plate, config)
     attrs = {

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ._io import atomic_output, captured_stderr
+from ._io import atomic_output, captured_stderr, check_extension
 from .calib import FORMAT_VERSION, Calibration, load_calibration, sidecar_path
 from .errors import CalibrationError, ParameterError, PlateError
 
@@ -575,6 +575,7 @@ def write_plate(
             gt[..., i] = np.where(np.isfinite(a), a, 0) if names[i] == "Z" else a
         pixels.append(gt)
 
+    check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
         _write_parts(tmp, specs, pixels)
     return os.path.abspath(os.fspath(path))
@@ -641,6 +642,7 @@ def write_result(
         elif isinstance(value, float):
             spec.attribute(key, oiio.TypeFloat, value)
     px = np.stack([np.asarray(a, dtype=np.float32) for a in arrays], axis=-1)
+    check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
         _write_parts(tmp, [spec], [px])
     return os.path.abspath(os.fspath(path))

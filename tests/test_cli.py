@@ -199,3 +199,72 @@ def test_process_bad_layer_and_key_options(independent_plate, tmp_path, args, ma
     r = run("process", path, "-o", tmp_path / "r.exr", *args)
     assert r.returncode == 1 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["plate.exr"]
+
+
+def _digest(path):
+    import hashlib
+
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+@pytest.mark.parametrize("case", ["result-is-plate", "deep-is-plate", "via-symlink", "via-hardlink",
+                                  "result-is-calibration", "result-is-sidecar", "preview-is-result"])
+def test_process_never_overwrites_an_input_or_its_own_output(independent_plate, tmp_path, case):
+    """Every output name is checked against the inputs (links resolved) and the other outputs,
+    before any work: the plate, calibration and sidecar stay byte-identical and nothing is written."""
+    import json
+
+    plate = independent_plate(name="shot.exr")
+    extra = []
+    if case == "result-is-plate":
+        out, match = plate, "the result EXR would overwrite the input plate"
+    elif case == "deep-is-plate":  # -o r.exr --deep also writes r.deep.exr
+        plate = independent_plate(name="r.deep.exr")
+        out, extra, match = tmp_path / "r.exr", ["--deep"], "the deep EXR would overwrite the input plate"
+    elif case == "via-symlink":
+        os.symlink(plate, tmp_path / "link.exr")
+        out, match = tmp_path / "link.exr", "would overwrite the input plate"
+    elif case == "via-hardlink":
+        os.link(plate, tmp_path / "hard.exr")
+        out, match = tmp_path / "hard.exr", "would overwrite the input plate"
+    elif case == "result-is-calibration":
+        cal = tmp_path / "cal.exr"
+        cal.write_text(json.dumps({"model": "coaxial"}))
+        out, extra, match = cal, ["--calibration", cal], "would overwrite the input calibration"
+    elif case == "result-is-sidecar":  # the sidecar ends in .json: reachable through a link
+        sidecar = tmp_path / "shot.exr.calib.json"
+        sidecar.write_text(json.dumps({"model": "coaxial"}))
+        os.symlink(sidecar, tmp_path / "sc.exr")
+        out, match = tmp_path / "sc.exr", "would overwrite the input calibration sidecar"
+    else:  # an existing result, and a preview name that links to it
+        (tmp_path / "r.exr").write_bytes(b"an earlier result")
+        os.symlink(tmp_path / "r.exr", tmp_path / "p.png")
+        out, extra, match = tmp_path / "r.exr", ["--preview", tmp_path / "p.png"], \
+            "given as both the result EXR and the preview image"
+    before = {p: _digest(tmp_path / p) for p in os.listdir(tmp_path)}
+    r = run("process", plate, "-o", out, "--near", "0.5", "--far", "2", *extra)
+    assert r.returncode == 1, r.stdout
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert {p: _digest(tmp_path / p) for p in os.listdir(tmp_path)} == before
+
+
+@pytest.mark.parametrize("args,match", [
+    (["-o", "{d}/r.png"], "r.png: the result EXR needs a .exr file name, found '.png'"),
+    (["-o", "{d}/r"], "the result EXR needs a .exr file name, found no extension"),
+    (["-o", "{d}/r.exr", "--preview", "{d}/p.tif"], "p.tif: the preview image needs a .png or .jpg or .jpeg file name"),
+])
+def test_process_refuses_output_names_of_the_wrong_kind(independent_plate, tmp_path, args, match):
+    path = independent_plate()
+    r = run("process", path, *[a.format(d=tmp_path) for a in args])
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert match in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["plate.exr"]
+
+
+def test_process_accepts_an_upper_case_extension_and_a_jpeg_preview(independent_plate, tmp_path):
+    path = independent_plate()
+    r = run("process", path, "-o", tmp_path / "R.EXR", "--preview", tmp_path / "p.jpg")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["R.EXR", "p.jpg", "plate.exr"]
+    assert open(tmp_path / "p.jpg", "rb").read(3) == b"\xff\xd8\xff"  # a JPEG, as named

@@ -442,6 +442,8 @@ def test_unwritable_output_leaves_nothing(tmp_path):
         write_deep(tmp_path / "d.exr", rgb, depth, labels=labels, compression="zip")
     with pytest.raises(ParameterError, match="set by the deep writer"):
         write_deep(tmp_path / "d.exr", rgb, depth, labels=labels, attributes={"chunkCount": 3})
+    with pytest.raises(OutputError, match=r"d\.tif: the deep EXR needs a \.exr file name, found '\.tif'"):
+        write_deep(tmp_path / "d.tif", rgb, depth, labels=labels)
     assert sorted(os.listdir(tmp_path)) == ["folder.exr"]
 
 

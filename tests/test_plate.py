@@ -218,6 +218,22 @@ def test_write_errors_leave_nothing(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+def test_exr_writers_refuse_a_name_of_another_format(tmp_path):
+    """OpenImageIO picks the format by the name: x.tif would silently be a TIFF, without parts."""
+    from depthkey import write_result
+    from depthkey.errors import OutputError
+
+    rgb, z = step_scene()
+    for name, found in (("x.tif", "'.tif'"), ("x", "no extension"), ("x.exr.png", "'.png'")):
+        with pytest.raises(OutputError, match=f"{name}: the OpenEXR output needs a .exr file name, found {found}"):
+            write_plate(tmp_path / name, rgb, z)
+        with pytest.raises(OutputError, match=f"{name}: the OpenEXR output needs"):
+            write_result(tmp_path / name, rgb, {"depth.Z": np.ones(rgb.shape[:2], np.float32)})
+    assert os.listdir(tmp_path) == []
+    write_plate(tmp_path / "X.EXR", rgb, z)  # the case of the extension does not matter
+    assert read_plate(tmp_path / "X.EXR").depth.shape == z.shape
+
+
 def test_atomic_output_removes_temp_on_failure(tmp_path):
     from depthkey._io import atomic_output
 
