@@ -76,6 +76,21 @@ def find_sequence(path: str) -> tuple[str, list[int]]:
     return pattern, sorted(frames)
 
 
+def sequence_files(pattern: str) -> list[str]:
+    """The files on disk that ``pattern`` names: every frame of ``shot.####.exr`` (any number of digits,
+    as ``expand`` pads), or the one file of a pattern without a token."""
+    if not has_token(pattern):
+        return [pattern] if os.path.isfile(pattern) else []
+    folder, name = os.path.split(pattern)
+    parts = _TOKEN.split(name)[::2]  # split() also returns the token's group: keep the literal parts
+    rx = re.compile(r"-?\d+".join(re.escape(p or "") for p in parts))
+    try:
+        names = os.listdir(folder or ".")
+    except OSError:
+        return []
+    return sorted(os.path.join(folder, n) for n in names if rx.fullmatch(n) and os.path.isfile(os.path.join(folder, n)))
+
+
 def result_path(plate: str, out_dir: str, frame: int | None) -> str:
     """Where a plate's result goes: ``shot.1001.exr`` -> ``<out_dir>/shot.depthkey.1001.exr``.
 

@@ -154,10 +154,13 @@ def run(args) -> int:
     if frames.has_token(out_pattern) and "%" in os.path.basename(out_pattern):  # %04d -> #### for Blender
         folder, name = os.path.split(out_pattern)
         out_pattern = os.path.join(folder, re.sub(r"%0?(\d*)d", lambda m: "#" * int(m.group(1) or 1), name))
+    _set_output_format(scene, out_pattern)  # before _target: Blender's frame_path adds the format's extension
+    plan = [(f, frames.expand(args.plate, f) if frames.has_token(args.plate) else args.plate,
+             _target(scene, out_pattern, f)) for f in wanted]
+    _check_targets(dk, plan, args)
     work = os.path.abspath(args.work_dir or os.path.join(os.path.dirname(out_pattern), "depthkey"))
     os.makedirs(work, exist_ok=True)
     os.makedirs(os.path.dirname(out_pattern), exist_ok=True)
-    _set_output_format(scene, out_pattern)
     if args.samples is not None:
         if scene.render.engine == "CYCLES":
             scene.cycles.samples = args.samples
@@ -167,8 +170,7 @@ def run(args) -> int:
         scene.render.resolution_percentage = args.percentage
     config = dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far, softness=args.softness or 0.0,
                               invert=args.invert)
-    for f in wanted:
-        plate = frames.expand(args.plate, f) if frames.has_token(args.plate) else args.plate
+    for f, plate, target in plan:
         if not os.path.isfile(plate):
             raise RenderError(f"{plate}: plate for frame {f} not found")
         t0 = time.time()
@@ -176,22 +178,49 @@ def run(args) -> int:
         _feed(bpy, scene, result, args)
         if f is not None:
             scene.frame_set(f)
-        if "#" in os.path.basename(out_pattern):
-            scene.render.filepath = out_pattern
-            target = scene.render.frame_path(frame=f if f is not None else scene.frame_current)
-        else:
-            target = out_pattern
-        scene.render.filepath = target
-        try:
-            bpy.ops.render.render(write_still=True)
-        except RuntimeError as exc:  # Blender's own report ("Error: ..."): the user's to act on
-            raise RenderError(f"frame {f}: Blender did not render: {str(exc).strip().removeprefix('Error: ')}") from None
-        finally:
-            scene.render.filepath = out_pattern
-        if not os.path.isfile(target):
-            raise RenderError(f"{target}: the render wrote no file")
+        _render_to(bpy, scene, target, out_pattern, f)
         print(f"{PROG}: frame {f}: {os.path.basename(plate)} -> {target} ({time.time() - t0:.1f} s)", flush=True)
     return 0
+
+
+def _target(scene, out_pattern: str, f: int | None) -> str:
+    """The file frame ``f`` renders to: ``out_pattern`` with ``#`` expanded as Blender does."""
+    if "#" not in os.path.basename(out_pattern):
+        return out_pattern
+    scene.render.filepath = out_pattern
+    return scene.render.frame_path(frame=f if f is not None else scene.frame_current)
+
+
+def _check_targets(dk, plan, args) -> None:
+    """No frame's render may overwrite a file of the plate sequence (in the range or not), the scene,
+    the calibration or another frame's render; checked before any work."""
+    import bpy
+    import importlib
+
+    io = importlib.import_module(dk.__name__ + "._io")
+    inputs = [("plate", path) for path in frames.sequence_files(args.plate)]  # the whole sequence, not only the range
+    inputs += [("scene", bpy.data.filepath or None), ("calibration", args.calibration)]
+    io.check_distinct([(f"render of frame {f}", target) for f, _, target in plan], inputs)
+
+
+def _render_to(bpy, scene, target: str, out_pattern: str, f: int | None) -> None:
+    """Render the frame into a temporary file next to ``target``, then rename it: a render that fails
+    or is killed half-way leaves no partial frame for the farm to mistake for a finished one."""
+    folder, name = os.path.split(target)
+    stem, ext = os.path.splitext(name)
+    tmp = os.path.join(folder, f".{stem}.{os.getpid()}.tmp{ext}")
+    scene.render.filepath = tmp
+    try:
+        bpy.ops.render.render(write_still=True)
+        if not os.path.isfile(tmp):
+            raise RenderError(f"{target}: the render wrote no file")
+        os.replace(tmp, target)
+    except RuntimeError as exc:  # Blender's own report ("Error: ..."): the user's to act on
+        raise RenderError(f"frame {f}: Blender did not render: {str(exc).strip().removeprefix('Error: ')}") from None
+    finally:
+        scene.render.filepath = out_pattern
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,6 +64,7 @@ def test_sample_composite_puts_the_cg_between_actor_and_backdrop(composite_blend
     assert code == 0
     written = tmp_path / "render.1001.exr"  # #### = 4 digits
     assert written.is_file() and (tmp_path / "depthkey" / "studio.depthkey.1001.exr").is_file()
+    assert sorted(os.listdir(tmp_path)) == ["depthkey", "render.1001.exr"]  # rendered to a temporary name, renamed
     px = _read(written)
     assert px.shape[:2] == (108, 192)
 
@@ -142,6 +143,36 @@ def test_render_refuses_a_scene_that_cannot_composite(composite_blend, tmp_path,
     assert not (tmp_path / "out").exists()
 
 
+def _digests(folder):
+    import hashlib
+
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in Path(folder).iterdir() if p.is_file()}
+
+
+@pytest.mark.parametrize("out, frames, message", [
+    ("{d}/shot.####.exr", "1001-1002", "shot.1001.exr: the render of frame 1001 would overwrite the input plate"),
+    ("{d}/shot.1002.exr", "1001", "the render of frame 1001 would overwrite the input plate {d}/shot.1002.exr;"),
+    ("{d}/link.####.exr", "1001-1002", "link.1002.exr: the render of frame 1002 would overwrite the input plate"),
+])
+def test_render_never_overwrites_a_plate(composite_blend, tmp_path, capsys, out, frames, message):
+    """Checked for the whole range before any plate is processed; the plates stay byte-identical."""
+    import shutil
+
+    _, blend = composite_blend
+    from blender_addon import render
+
+    for f in (1001, 1002):
+        shutil.copy(SAMPLE, tmp_path / f"shot.{f}.exr")
+    os.symlink(tmp_path / "shot.1001.exr", tmp_path / "link.1002.exr")
+    before = _digests(tmp_path)
+    code = render.main(["--scene", str(blend), "--plate", str(tmp_path / "shot.####.exr"), "--frames", frames,
+                        "--out", out.format(d=tmp_path), "--percentage", "5", "--samples", "1"])
+    err = capsys.readouterr().err
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert message.format(d=tmp_path) in err, err
+    assert _digests(tmp_path) == before and not (tmp_path / "depthkey").exists()
+
+
 @pytest.mark.skipif(os.environ.get("DEPTHKEY_TEST_SCRIPT_MODE") == "0", reason="disabled")
 def test_render_py_runs_as_a_script(composite_blend, tmp_path):
     """``blender -P blender_addon/render.py -- ...`` style: the file run as __main__, exit status passed on."""
@@ -171,3 +202,18 @@ def test_frame_patterns():
     assert frames.result_path("/p/shot.####.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
     assert frames.result_path("/p/shot.1001.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
     assert frames.result_path("/p/take_2.exr", "/o", None) == "/o/take_2.depthkey.exr"
+
+
+def test_sequence_files(tmp_path):
+    from blender_addon import frames
+
+    for name in ("shot.1001.exr", "shot.0999.exr", "shot.12345.exr", "shot.-001.exr", "shot.1001.exr.bak",
+                 "shot.abcd.exr", "shotX1001.exr", "take.1001.exr"):
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "shot.1002.exr").mkdir()  # a folder is no plate
+    want = [str(tmp_path / n) for n in ("shot.-001.exr", "shot.0999.exr", "shot.1001.exr", "shot.12345.exr")]
+    assert frames.sequence_files(str(tmp_path / "shot.####.exr")) == want
+    assert frames.sequence_files(str(tmp_path / "shot.%04d.exr")) == want
+    assert frames.sequence_files(str(tmp_path / "take.1001.exr")) == [str(tmp_path / "take.1001.exr")]
+    assert frames.sequence_files(str(tmp_path / "none.exr")) == []
+    assert frames.sequence_files(str(tmp_path / "nofolder" / "s.####.exr")) == []
