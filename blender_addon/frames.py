@@ -1,104 +1,19 @@
-"""Frame numbers and file-name patterns, as Blender and Nuke mean them (pure Python, no ``bpy``).
+"""Frame numbers and file-name patterns: the core's :mod:`depthkey.frames`, fetched when first used.
 
-``####`` is a frame number padded to 4 digits (one ``#`` per digit), ``%04d`` the printf form Nuke
-also writes; ``1001-1010``, ``1001-1010x2`` and ``1001,1003,1010`` are frame lists.
+One implementation serves ``depthkey process``, the add-on and ``render.py``. The names resolve
+lazily so that the add-on still registers, and reports a missing core where it is needed, when the
+core cannot be imported.
 """
 
 from __future__ import annotations
 
-import glob
-import os
-import re
+from .core import depthkey
 
-__all__ = ["has_token", "expand", "parse_frames", "split_numbered", "find_sequence", "result_path"]
-
-_TOKEN = re.compile(r"#+|%0?(\d*)d")
-_NUMBERED = re.compile(r"^(.*?)(\d+)(\.[A-Za-z0-9]+)$")
+__all__ = ["FrameSpecError", "has_token", "expand", "parse_frames", "split_numbered", "find_sequence",
+           "sequence_files", "sequence_frames", "result_path"]
 
 
-class FrameSpecError(ValueError):
-    """A frame list or a file-name pattern cannot be understood."""
-
-
-def has_token(pattern: str) -> bool:
-    return _TOKEN.search(os.path.basename(pattern)) is not None
-
-
-def expand(pattern: str, frame: int) -> str:
-    """``shot.####.exr`` / ``shot.%04d.exr`` with frame 1001 -> ``shot.1001.exr`` (only the file name is expanded)."""
-    folder, name = os.path.split(pattern)
-    tokens = list(_TOKEN.finditer(name))
-    if not tokens:
-        raise FrameSpecError(f"{pattern!r} has no frame number token (#### or %04d)")
-
-    def pad(m: re.Match) -> str:
-        width = len(m.group(0)) if m.group(0).startswith("#") else int(m.group(1) or 1)
-        return f"-{abs(frame):0{width}d}" if frame < 0 else f"{frame:0{width}d}"
-
-    return os.path.join(folder, _TOKEN.sub(pad, name))
-
-
-def parse_frames(text: str) -> list[int]:
-    """``1001-1010``, ``1001-1010x2``, ``1001,1005,1010-1012`` or ``1001`` -> sorted unique frames."""
-    frames: set[int] = set()
-    for part in str(text).replace(" ", "").split(","):
-        m = re.fullmatch(r"(-?\d+)(?:-(-?\d+)(?:x(\d+))?)?", part)
-        if not m:
-            raise FrameSpecError(f"frames {text!r}: cannot read {part!r} (expected e.g. 1001-1010, 1001-1010x2, 1001,1003)")
-        first = int(m.group(1))
-        last = int(m.group(2)) if m.group(2) is not None else first
-        step = int(m.group(3) or 1)
-        if last < first or step < 1:
-            raise FrameSpecError(f"frames {text!r}: range {part!r} runs backwards or has a zero step")
-        frames.update(range(first, last + 1, step))
-    return sorted(frames)
-
-
-def split_numbered(path: str) -> tuple[str, str, str] | None:
-    """``/p/shot.1001.exr`` -> (``/p/shot.``, ``1001``, ``.exr``); None without a frame number."""
-    folder, name = os.path.split(path)
-    m = _NUMBERED.match(name)
-    if not m:
-        return None
-    return os.path.join(folder, m.group(1)), m.group(2), m.group(3)
-
-
-def find_sequence(path: str) -> tuple[str, list[int]]:
-    """The ``####`` pattern and the frames on disk of the sequence that ``path`` (one frame) belongs to."""
-    parts = split_numbered(path)
-    if parts is None:
-        return path, []
-    head, digits, ext = parts
-    pattern = head + "#" * len(digits) + ext
-    frames = []
-    for found in glob.glob(glob.escape(head) + "[0-9]" * len(digits) + glob.escape(ext)):
-        frames.append(int(split_numbered(found)[1]))
-    return pattern, sorted(frames)
-
-
-def sequence_files(pattern: str) -> list[str]:
-    """The files on disk that ``pattern`` names: every frame of ``shot.####.exr`` (any number of digits,
-    as ``expand`` pads), or the one file of a pattern without a token."""
-    if not has_token(pattern):
-        return [pattern] if os.path.isfile(pattern) else []
-    folder, name = os.path.split(pattern)
-    parts = _TOKEN.split(name)[::2]  # split() also returns the token's group: keep the literal parts
-    rx = re.compile(r"-?\d+".join(re.escape(p or "") for p in parts))
-    try:
-        names = os.listdir(folder or ".")
-    except OSError:
-        return []
-    return sorted(os.path.join(folder, n) for n in names if rx.fullmatch(n) and os.path.isfile(os.path.join(folder, n)))
-
-
-def result_path(plate: str, out_dir: str, frame: int | None) -> str:
-    """Where a plate's result goes: ``shot.1001.exr`` -> ``<out_dir>/shot.depthkey.1001.exr``.
-
-    The frame number stays right before the extension, so Blender and Nuke see a sequence.
-    """
-    name = os.path.basename(plate)
-    stem = re.sub(r"(\.exr)$", "", _TOKEN.sub("", name), flags=re.I)
-    stem = re.sub(r"[._-]?\d+$", "", stem) if frame is not None else stem
-    stem = stem.rstrip("._-") or "plate"
-    suffix = f".{frame:04d}" if frame is not None else ""
-    return os.path.join(out_dir, f"{stem}.depthkey{suffix}.exr")
+def __getattr__(name: str):
+    if name in __all__:
+        return getattr(depthkey().frames, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - one line for the farm log, no traceback
         if args.debug:
             traceback.print_exc()
-        known = (RenderError, CoreMissing, frames.FrameSpecError, OSError, ValueError)
+        known = (RenderError, CoreMissing, OSError, ValueError)  # FrameSpecError is a ValueError
         try:
             known += (depthkey().errors.DepthKeyError,)
         except CoreMissing:

@@ -17,6 +17,7 @@ from .errors import (
     ParameterError,
     PlateError,
 )
+from . import frames
 from .deep import DeepImage, read_deep, write_deep
 from .key import finish_matte, key_depth
 from .layers import DepthLayer, depth_layers, write_layers

@@ -185,35 +185,11 @@ def test_render_py_runs_as_a_script(composite_blend, tmp_path):
     assert "no.1001.exr" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_frame_patterns():
+def test_the_add_on_uses_the_core_frame_patterns():
+    """blender_addon.frames resolves to depthkey.frames (one implementation), lazily."""
     from blender_addon import frames
 
-    assert frames.expand("/a/shot.####.exr", 1001) == "/a/shot.1001.exr"
-    assert frames.expand("/a/shot.####.exr", 7) == "/a/shot.0007.exr"
-    assert frames.expand("shot.%04d.exr", 12) == "shot.0012.exr"
-    assert frames.expand("shot.#.exr", 12) == "shot.12.exr"
-    assert frames.expand("/a.####/shot.##.exr", 5) == "/a.####/shot.05.exr"
-    assert frames.parse_frames("1001-1005") == [1001, 1002, 1003, 1004, 1005]
-    assert frames.parse_frames("1001-1010x3, 1020") == [1001, 1004, 1007, 1010, 1020]
-    for bad in ("10-1", "a", "1-5x0"):
-        with pytest.raises(frames.FrameSpecError):
-            frames.parse_frames(bad)
-    assert frames.find_sequence(str(SAMPLE)) == (str(SAMPLE.parent / "studio.####.exr"), [1001])
+    assert frames.expand is depthkey.frames.expand and frames.FrameSpecError is depthkey.frames.FrameSpecError
     assert frames.result_path("/p/shot.####.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
-    assert frames.result_path("/p/shot.1001.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
-    assert frames.result_path("/p/take_2.exr", "/o", None) == "/o/take_2.depthkey.exr"
-
-
-def test_sequence_files(tmp_path):
-    from blender_addon import frames
-
-    for name in ("shot.1001.exr", "shot.0999.exr", "shot.12345.exr", "shot.-001.exr", "shot.1001.exr.bak",
-                 "shot.abcd.exr", "shotX1001.exr", "take.1001.exr"):
-        (tmp_path / name).write_bytes(b"")
-    (tmp_path / "shot.1002.exr").mkdir()  # a folder is no plate
-    want = [str(tmp_path / n) for n in ("shot.-001.exr", "shot.0999.exr", "shot.1001.exr", "shot.12345.exr")]
-    assert frames.sequence_files(str(tmp_path / "shot.####.exr")) == want
-    assert frames.sequence_files(str(tmp_path / "shot.%04d.exr")) == want
-    assert frames.sequence_files(str(tmp_path / "take.1001.exr")) == [str(tmp_path / "take.1001.exr")]
-    assert frames.sequence_files(str(tmp_path / "none.exr")) == []
-    assert frames.sequence_files(str(tmp_path / "nofolder" / "s.####.exr")) == []
+    with pytest.raises(AttributeError):
+        frames.nothing_of_that_name
