@@ -21,7 +21,7 @@ from . import frames
 from .deep import DeepImage, read_deep, write_deep
 from .key import finish_matte, key_depth
 from .layers import DepthLayer, depth_layers, write_layers
-from .pipeline import FrameResult, ProcessConfig, process_file, process_plate
+from .pipeline import FrameResult, ProcessConfig, process_file, process_plate, process_sequence
 from .plate import Plate, read_plate, write_plate, write_result
 from .register import Registration, register_depth
 from .superpixels import SUPERPIXEL_METHODS, segment
@@ -67,4 +67,5 @@ __all__ = [
     "FrameResult",
     "process_plate",
     "process_file",
+    "process_sequence",
 ]

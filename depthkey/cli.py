@@ -47,7 +47,8 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_process(args) -> int:
-    from .pipeline import ProcessConfig, process_file
+    from .frames import has_token
+    from .pipeline import ProcessConfig, process_file, process_sequence
 
     near, far = args.near, args.far
     if args.key is not None:
@@ -57,6 +58,17 @@ def _cmd_process(args) -> int:
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
                            antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
                            segmentation=args.segmentation, n_segments=args.superpixels)
+    if has_token(args.plate):
+        def progress(frame, i, count, written, seconds):
+            paths = ", ".join(f"{kind} {path}" for kind, path in written.items())
+            print(f"frame {frame} ({i + 1}/{count}, {seconds:.1f} s): wrote {paths}", flush=True)
+
+        done = process_sequence(args.plate, args.output, config, frames=args.frames, calibration=args.calibration,
+                                preview=args.preview, progress=progress)
+        print(f"{len(done)} frame{'s' if len(done) != 1 else ''} written")
+        return 0
+    if args.frames is not None:
+        raise DepthKeyError(f"--frames: the plate {args.plate} has no frame token; give the sequence as shot.####.exr")
     written = process_file(args.plate, args.output, config, calibration=args.calibration, preview=args.preview)
     for kind, path in written.items():
         print(f"wrote {kind}: {path}")
@@ -123,8 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Register the ToF depth to the RGB raster, upscale it and pull a depth key. "
                                    "Writes one multilayer EXR: R,G,B (scene-linear Rec.709), depth.Z (metres), key.A "
                                    "and the depth layers <layer>.R/G/B/A; optionally a deep EXR.")
-    p.add_argument("plate", help="plate EXR")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.exr", help="result EXR to write")
+    p.add_argument("plate", help="plate EXR, or a sequence: shot.####.exr (#### = the frame, 4 digits; %%04d works too)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.exr",
+                   help="result EXR to write (for a sequence, a pattern: out.####.exr)")
+    p.add_argument("--frames", metavar="LIST",
+                   help="frames of a sequence: 1001-1010, 1001-1010x2, 1001,1005 (default: every frame on disk)")
     p.add_argument("--method", default="superpixel",
                    help="upscaling method (default: superpixel, the maximum-likelihood superpixel upscaler)")
     p.add_argument("--fast", action="store_true",
@@ -143,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="depth layers: a count (split at histogram valleys) or depth planes in metres, e.g. 1.8,2.6")
     p.add_argument("--deep", action="store_true", help="also write a deep EXR <OUT>.deep.exr (R,G,B,A,Z,ZBack,id)")
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
-    p.add_argument("--preview", metavar="PNG", help="also write a side-by-side preview (RGB | depth | key)")
+    p.add_argument("--preview", metavar="PNG",
+                   help="also write a side-by-side preview (RGB | depth | key), .png or .jpg (a pattern for a sequence)")
     p.set_defaults(func=_cmd_process)
 
     p = sub.add_parser("bench", help="run the benchmarks (results in benchmarks/results/)", add_help=False,

@@ -13,7 +13,8 @@ from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
 
-__all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "output_paths"]
+__all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
+           "output_paths"]
 
 
 @dataclass
@@ -208,3 +209,110 @@ def process_file(
             tiles.append((result.key * 255 + 0.5).astype(np.uint8))
         written["preview"] = write_png(preview, side_by_side(*tiles, width=2880))
     return written
+
+
+def sequence_plan(
+    plate_pattern: str | os.PathLike,
+    out_pattern: str | os.PathLike,
+    config: ProcessConfig | None = None,
+    *,
+    frames: str | list[int] | None = None,
+    calibration: str | os.PathLike | None = None,
+    preview: str | os.PathLike | None = None,
+) -> list[tuple[int, str, str, str | None]]:
+    """The frames :func:`process_sequence` would process, as ``(frame, plate, result, preview)``.
+
+    Everything that would make a frame fail for want of a file or a name is checked here, for the
+    whole range, before any frame is processed: every plate exists, the result (and preview)
+    patterns hold a frame token when there is more than one frame, and no output of any frame is,
+    or links to, a file of the plate sequence (in the range or not), a calibration, a sidecar, or
+    another frame's output.
+    """
+    from . import frames as fr
+    from ._io import check_distinct, check_extension, check_writable
+
+    config = config or ProcessConfig()
+    plate_pattern, out_pattern = os.fspath(plate_pattern), os.fspath(out_pattern)
+    preview = os.fspath(preview) if preview is not None else None
+    if not fr.has_token(plate_pattern):
+        raise ParameterError(f"{plate_pattern}: a plate sequence needs a frame token (shot.####.exr or shot.%04d.exr)")
+    if frames is None:
+        wanted = fr.sequence_frames(plate_pattern)
+        if not wanted:
+            raise ParameterError(f"{plate_pattern}: no frame of the sequence found")
+    else:
+        wanted = fr.parse_frames(frames) if isinstance(frames, str) else sorted({int(f) for f in frames})
+        if not wanted:
+            raise ParameterError("frames: expected at least one frame, found none")
+    for flag, pattern in (("output", out_pattern), ("preview", preview)):
+        if pattern is not None and len(wanted) > 1 and not fr.has_token(pattern):
+            raise ParameterError(f"{flag} {pattern}: {len(wanted)} frames need a frame token in the name (####)")
+
+    def named(pattern, f):
+        return fr.expand(pattern, f) if fr.has_token(pattern) else pattern
+
+    plan = [(f, named(plate_pattern, f), named(out_pattern, f), named(preview, f) if preview is not None else None)
+            for f in wanted]
+    for f, plate, _, _ in plan:
+        if not os.path.isfile(plate):
+            raise ParameterError(f"frame {f}: {plate}: " + ("not a file" if os.path.exists(plate) else "file not found"))
+    inputs = [("plate", p) for p in fr.sequence_files(plate_pattern)] + [("calibration", calibration)]
+    inputs += [("calibration sidecar", sidecar_path(p)) for _, p, _, _ in plan if os.path.exists(sidecar_path(p))]
+    outputs = []
+    for f, _, out, prev in plan:
+        check_extension(out, (".exr",), "result EXR")
+        outputs += [(f"result EXR of frame {f}", p) if kind == "exr" else (f"deep EXR of frame {f}", p)
+                    for kind, p in output_paths(out, config).items()]
+        if prev is not None:
+            check_extension(prev, PREVIEW_EXTENSIONS, "preview image")
+            outputs.append((f"preview image of frame {f}", prev))
+    for _, path in outputs:
+        check_writable(path)
+    check_distinct(outputs, inputs)
+    return plan
+
+
+def process_sequence(
+    plate_pattern: str | os.PathLike,
+    out_pattern: str | os.PathLike,
+    config: ProcessConfig | None = None,
+    *,
+    frames: str | list[int] | None = None,
+    calibration: str | os.PathLike | None = None,
+    preview: str | os.PathLike | None = None,
+    progress=None,
+) -> list[dict[str, str]]:
+    """Process the frames of a plate sequence: :func:`process_file` per frame, after one check of the lot.
+
+    ``plate_pattern`` / ``out_pattern`` / ``preview`` name a frame with ``####`` (one ``#`` a
+    digit) or ``%04d``; ``frames`` is a list or a frame spec (``"1001-1010"``, ``"1001-1010x2"``,
+    ``"1001,1005"``); default every frame of the sequence found on disk. The whole range is
+    checked first (:func:`sequence_plan`), so a missing plate or a clashing name fails before any
+    work. Frames are processed in order; the first failing frame stops the run with its error
+    prefixed ``frame N:``, and the frames written before it are complete files.
+
+    ``progress(frame, index, count, written, seconds)`` is called after each frame.
+    Returns what :func:`process_file` returned, per frame.
+    """
+    import time
+
+    from .errors import DepthKeyError
+
+    config = config or ProcessConfig()
+    config.validate()
+    plan = sequence_plan(plate_pattern, out_pattern, config, frames=frames, calibration=calibration, preview=preview)
+    done = []
+    for i, (f, plate, out, prev) in enumerate(plan):
+        t0 = time.perf_counter()
+        try:
+            written = process_file(plate, out, config, calibration=calibration, preview=prev)
+        except DepthKeyError as exc:  # the same kind of error, naming the frame
+            try:
+                framed = type(exc)(f"frame {f}: {exc}")
+            except Exception:  # noqa: BLE001 - an error class that takes other arguments
+                framed = DepthKeyError(f"frame {f}: {exc}")
+            raise framed from exc
+        done.append(written)
+        if progress is not None:
+            progress(f, i, len(plan), written, time.perf_counter() - t0)
+    return done

@@ -268,3 +268,104 @@ def test_process_accepts_an_upper_case_extension_and_a_jpeg_preview(independent_
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["R.EXR", "p.jpg", "plate.exr"]
     assert open(tmp_path / "p.jpg", "rb").read(3) == b"\xff\xd8\xff"  # a JPEG, as named
+
+
+def _sequence(independent_plate, frames=(1001, 1002, 1003), name="shot"):
+    """A plate per frame; frame f's background lies at 2 + (f - 1000) / 10 metres."""
+    paths = {}
+    for f in frames:
+        rgb, _ = step_scene()
+        _, z = step_scene(far=2.0 + (f - 1000) / 10)
+        paths[f] = independent_plate(name=f"{name}.{f:04d}.exr", rgb=rgb, z=z, rgb_extra={"depthkey:frame": f})
+    return paths
+
+
+def _far_depth(path):
+    inp = oiio.ImageInput.open(str(path))
+    names = list(inp.spec().channelnames)
+    frame = inp.spec().getattribute("depthkey:frame")
+    z = inp.read_image(0, 0, 0, len(names), "float")[..., names.index("depth.Z")]
+    inp.close()
+    return float(z[50, 180]), frame
+
+
+def test_process_a_sequence_frame_by_frame(independent_plate, tmp_path):
+    _sequence(independent_plate)
+    out = tmp_path / "out"
+    out.mkdir()
+    r = run("process", tmp_path / "shot.####.exr", "-o", out / "res.####.exr", "--near", "0.5", "--far", "2",
+            "--preview", out / "p.%04d.png")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert [ln.split(" (")[0] for ln in lines[:3]] == ["frame 1001", "frame 1002", "frame 1003"]
+    assert "(1/3, " in lines[0] and f"exr {out / 'res.1001.exr'}" in lines[0] and "preview" in lines[0]
+    assert lines[3] == "3 frames written"
+    assert sorted(os.listdir(out)) == ["p.1001.png", "p.1002.png", "p.1003.png", "res.1001.exr", "res.1002.exr",
+                                       "res.1003.exr"]
+    for f in (1001, 1002, 1003):  # each result comes from its own plate
+        z, frame = _far_depth(out / f"res.{f}.exr")
+        assert abs(z - (2.0 + (f - 1000) / 10)) < 1e-4 and frame == f
+    # a frame list with a step, a plain output name for one frame
+    r = run("process", tmp_path / "shot.%04d.exr", "-o", out / "sub.####.exr", "--frames", "1001-1003x2")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p for p in os.listdir(out) if p.startswith("sub")) == ["sub.1001.exr", "sub.1003.exr"]
+    r = run("process", tmp_path / "shot.####.exr", "-o", out / "one.exr", "--frames", "1002")
+    assert r.returncode == 0 and abs(_far_depth(out / "one.exr")[0] - 2.2) < 1e-4, r.stderr
+
+
+@pytest.mark.parametrize("args, match", [
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.exr"], "output {d}/out/r.exr: 3 frames need a frame token in the name"),
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.####.exr", "--preview", "{d}/out/p.png"], "preview {d}/out/p.png: 3 frames"),
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.####.exr", "--frames", "1002-1004"], "frame 1004: {d}/shot.1004.exr: file not found"),
+    (["{d}/shot.####.exr", "-o", "{d}/shot.1003.exr", "--frames", "1001"],
+     "the result EXR of frame 1001 would overwrite the input plate {d}/shot.1003.exr"),
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.####.exr", "--deep", "--preview", "{d}/out/r.####.deep.png"], None),
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.####.exr", "--frames", "1001-1003", "--preview", "{d}/out/r.####.tif"],
+     "{d}/out/r.1001.tif: the preview image needs a .png"),
+    (["{d}/none.####.exr", "-o", "{d}/out/r.####.exr"], "{d}/none.####.exr: no frame of the sequence found"),
+    (["{d}/shot.1001.exr", "-o", "{d}/out/r.exr", "--frames", "1001"], "--frames: the plate {d}/shot.1001.exr has no frame token"),
+    (["{d}/shot.####.exr", "-o", "{d}/out/r.####.exr", "--frames", "1003-1001"], "runs backwards"),
+    (["{d}/shot.####.exr", "-o", "{d}/nodir/r.####.exr"], "{d}/nodir/r.1001.exr: output folder {d}/nodir does not exist"),
+])
+def test_a_sequence_is_checked_whole_before_any_frame(independent_plate, tmp_path, args, match):
+    _sequence(independent_plate)
+    (tmp_path / "out").mkdir()
+    before = {p: _digest(tmp_path / p) for p in os.listdir(tmp_path) if p.endswith(".exr")}
+    r = run("process", *[a.format(d=tmp_path) for a in args])
+    if match is None:  # a legal combination: deep and preview names of their own
+        assert r.returncode == 0, r.stderr
+        assert len(os.listdir(tmp_path / "out")) == 9
+        return
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert match.format(d=tmp_path) in r.stderr, r.stderr
+    assert os.listdir(tmp_path / "out") == [] and not (tmp_path / "nodir").exists()
+    assert {p: _digest(tmp_path / p) for p in os.listdir(tmp_path) if p.endswith(".exr")} == before
+
+
+def test_a_failing_frame_stops_the_sequence_and_names_the_frame(independent_plate, tmp_path):
+    plates = _sequence(independent_plate)
+    data = open(plates[1002], "rb").read()
+    open(plates[1002], "wb").write(data[: len(data) // 2])  # truncated on the way from the stage
+    out = tmp_path / "out"
+    out.mkdir()
+    r = run("process", tmp_path / "shot.####.exr", "-o", out / "r.####.exr")
+    assert r.returncode == 1
+    assert r.stdout.startswith("frame 1001 (1/3") and "1002" not in r.stdout
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("depthkey: error: frame 1002: ") and "shot.1002.exr" in err[0], r.stderr
+    assert os.listdir(out) == ["r.1001.exr"]  # the frame before is complete; nothing partial, nothing after
+
+
+def test_process_sequence_api(independent_plate, tmp_path):
+    import depthkey
+    from depthkey.errors import PlateError
+
+    plates = _sequence(independent_plate, frames=(7, 8))
+    seen = []
+    done = depthkey.process_sequence(tmp_path / "shot.####.exr", tmp_path / "r.##.exr", frames=[8, 7, 8],
+                                     progress=lambda f, i, n, written, s: seen.append((f, i, n, written["exr"])))
+    assert [d["exr"] for d in done] == [str(tmp_path / "r.07.exr"), str(tmp_path / "r.08.exr")]
+    assert seen == [(7, 0, 2, done[0]["exr"]), (8, 1, 2, done[1]["exr"])]
+    open(plates[8], "wb").write(b"not an exr")
+    with pytest.raises(PlateError, match=r"^frame 8: .*shot\.0008\.exr"):  # the error's kind is kept
+        depthkey.process_sequence(tmp_path / "shot.####.exr", tmp_path / "s.####.exr")
