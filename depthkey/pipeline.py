@@ -152,6 +152,28 @@ def output_paths(out_path: str | os.PathLike, config: ProcessConfig) -> dict[str
     return paths
 
 
+def _checked_outputs(out_path, config: ProcessConfig, preview, frame: int | None = None) -> list[tuple[str, str]]:
+    """(role, path) of what :func:`process_file` writes for ``out_path``, each name and folder checked."""
+    from ._io import check_extension, check_writable
+
+    of = f" of frame {frame}" if frame is not None else ""
+    targets = output_paths(out_path, config)
+    check_extension(targets["exr"], (".exr",), "result EXR")
+    outputs = [(f"result EXR{of}", targets["exr"])] + ([(f"deep EXR{of}", targets["deep"])] if "deep" in targets else [])
+    if preview is not None:
+        check_extension(preview, PREVIEW_EXTENSIONS, "preview image")
+        outputs.append((f"preview image{of}", os.fspath(preview)))
+    for _, path in outputs:
+        check_writable(path)
+    return outputs
+
+
+def _inputs(plates, calibration) -> list[tuple[str, str]]:
+    """(role, path) of what processing ``plates`` reads: the plates, the calibration, their sidecars."""
+    found = [("plate", os.fspath(p)) for p in plates] + [("calibration", calibration)]
+    return found + [("calibration sidecar", sidecar_path(p)) for p in plates if os.path.exists(sidecar_path(p))]
+
+
 def process_file(
     plate_path: str | os.PathLike,
     out_path: str | os.PathLike,
@@ -164,21 +186,13 @@ def process_file(
 
     Returns a dict of what was written (``{'exr': path, 'deep': path, 'preview': path}``).
     """
-    from ._io import check_distinct, check_extension, check_writable
+    from ._io import check_distinct
 
     config = config or ProcessConfig()
     config.validate()
     targets = output_paths(out_path, config)
     # fail before the work, not after it: names, folders, and never an input overwritten
-    check_extension(targets["exr"], (".exr",), "result EXR")
-    if preview is not None:
-        check_extension(preview, PREVIEW_EXTENSIONS, "preview image")
-    for path in list(targets.values()) + ([os.fspath(preview)] if preview is not None else []):
-        check_writable(path)
-    outputs = {"result EXR": targets["exr"], "deep EXR": targets.get("deep"), "preview image": preview}
-    sidecar = sidecar_path(plate_path)
-    check_distinct(outputs, {"plate": plate_path, "calibration": calibration,
-                             "calibration sidecar": sidecar if os.path.exists(sidecar) else None})
+    check_distinct(_checked_outputs(out_path, config, preview), _inputs([plate_path], calibration))
     plate = read_plate(plate_path, calibration=calibration)
     result = process_plate(plate, config)
     attrs = {
@@ -229,7 +243,7 @@ def sequence_plan(
     another frame's output.
     """
     from . import frames as fr
-    from ._io import check_distinct, check_extension, check_writable
+    from ._io import check_distinct
 
     config = config or ProcessConfig()
     plate_pattern, out_pattern = os.fspath(plate_pattern), os.fspath(out_pattern)
@@ -256,19 +270,8 @@ def sequence_plan(
     for f, plate, _, _ in plan:
         if not os.path.isfile(plate):
             raise ParameterError(f"frame {f}: {plate}: " + ("not a file" if os.path.exists(plate) else "file not found"))
-    inputs = [("plate", p) for p in fr.sequence_files(plate_pattern)] + [("calibration", calibration)]
-    inputs += [("calibration sidecar", sidecar_path(p)) for _, p, _, _ in plan if os.path.exists(sidecar_path(p))]
-    outputs = []
-    for f, _, out, prev in plan:
-        check_extension(out, (".exr",), "result EXR")
-        outputs += [(f"result EXR of frame {f}", p) if kind == "exr" else (f"deep EXR of frame {f}", p)
-                    for kind, p in output_paths(out, config).items()]
-        if prev is not None:
-            check_extension(prev, PREVIEW_EXTENSIONS, "preview image")
-            outputs.append((f"preview image of frame {f}", prev))
-    for _, path in outputs:
-        check_writable(path)
-    check_distinct(outputs, inputs)
+    outputs = [o for f, _, out, prev in plan for o in _checked_outputs(out, config, prev, f)]
+    check_distinct(outputs, _inputs(fr.sequence_files(plate_pattern), calibration))  # the whole sequence
     return plan
 
 
