@@ -21,7 +21,7 @@ import numpy as np
 
 from ._io import atomic_output, captured_stderr, check_extension
 from .calib import FORMAT_VERSION, Calibration, load_calibration, sidecar_path
-from .errors import CalibrationError, ParameterError, PlateError
+from .errors import CalibrationError, OutputError, ParameterError, PlateError
 
 __all__ = ["Plate", "read_plate", "write_plate", "write_result", "PLATE_LAYOUTS"]
 
@@ -457,20 +457,22 @@ def _spec(width: int, height: int, channels: list[str], fmt: str, name: str, com
     return spec
 
 
-def _write_parts(tmp: str, specs: list, pixels: list[np.ndarray]) -> None:
+def _write_parts(tmp: str, specs: list, pixels: list[np.ndarray], path) -> None:
+    """Write the parts into ``tmp``; errors name ``path``, the file the user asked for."""
     import OpenImageIO as oiio
 
+    name = os.path.abspath(os.fspath(path))
     out = oiio.ImageOutput.create(tmp)
     if out is None:
-        raise PlateError(f"{tmp}: OpenImageIO cannot create an EXR writer ({oiio.geterror()})")
+        raise OutputError(f"{name}: OpenImageIO cannot create an EXR writer ({oiio.geterror()})")
     try:
         if not out.open(tmp, specs):
-            raise PlateError(f"{tmp}: cannot open for writing ({out.geterror()})")
+            raise OutputError(f"{name}: cannot open for writing ({out.geterror().replace(tmp, name)})")
         for i, (spec, px) in enumerate(zip(specs, pixels)):
             if i and not out.open(tmp, spec, "AppendSubimage"):
-                raise PlateError(f"{tmp}: cannot add part {i} ({out.geterror()})")
+                raise OutputError(f"{name}: cannot add part {i} ({out.geterror().replace(tmp, name)})")
             if not out.write_image(px):
-                raise PlateError(f"{tmp}: cannot write part {i} ({out.geterror()})")
+                raise OutputError(f"{name}: cannot write part {i} ({out.geterror().replace(tmp, name)})")
     finally:
         out.close()
 
@@ -577,7 +579,7 @@ def write_plate(
 
     check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
-        _write_parts(tmp, specs, pixels)
+        _write_parts(tmp, specs, pixels, path)
     return os.path.abspath(os.fspath(path))
 
 
@@ -644,5 +646,5 @@ def write_result(
     px = np.stack([np.asarray(a, dtype=np.float32) for a in arrays], axis=-1)
     check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
-        _write_parts(tmp, [spec], [px])
+        _write_parts(tmp, [spec], [px], path)
     return os.path.abspath(os.fspath(path))

@@ -234,6 +234,22 @@ def test_exr_writers_refuse_a_name_of_another_format(tmp_path):
     assert read_plate(tmp_path / "X.EXR").depth.shape == z.shape
 
 
+def test_a_failing_exr_write_names_the_file_asked_for(tmp_path):
+    """OpenImageIO's own failure (here: the temporary file's folder is gone) is reported under the
+    output name, never the hidden temporary one."""
+    import OpenImageIO as oiio
+
+    from depthkey.errors import OutputError
+    from depthkey.plate import _write_parts
+
+    tmp = str(tmp_path / "gone" / ".r.abc123.tmp.exr")
+    spec = oiio.ImageSpec(4, 2, 1, "float")
+    with pytest.raises(OutputError) as err:
+        _write_parts(tmp, [spec], [np.zeros((2, 4, 1), np.float32)], tmp_path / "r.exr")
+    msg = str(err.value)
+    assert msg.startswith(f"{tmp_path / 'r.exr'}: cannot open for writing") and ".tmp" not in msg, msg
+
+
 def test_atomic_output_removes_temp_on_failure(tmp_path):
     from depthkey._io import atomic_output
 
