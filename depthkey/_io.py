@@ -9,7 +9,7 @@ from typing import Iterator
 
 from .errors import OutputError
 
-__all__ = ["atomic_output", "check_distinct", "check_extension", "check_writable"]
+__all__ = ["atomic_output", "check_distinct", "check_extension", "check_windows", "check_writable"]
 
 
 def check_writable(path: str | os.PathLike) -> str:
@@ -37,6 +37,29 @@ def check_extension(path: str | os.PathLike, extensions: tuple[str, ...], what: 
         found = f"'{ext}'" if ext else "no extension"
         raise OutputError(f"{path}: the {what} needs a {' or '.join(extensions)} file name, found {found}")
     return path
+
+
+def check_windows(origin, display_window) -> tuple[tuple[int, int], tuple[int, int, int, int] | None]:
+    """Validate an EXR data window origin ``(x, y)`` and display window ``(x, y, width, height)`` (or None)."""
+    from numbers import Integral
+
+    from .errors import ParameterError
+
+    def ints(name, value, n):
+        try:
+            vals = tuple(value)
+        except TypeError:
+            vals = ()
+        if len(vals) != n or not all(isinstance(v, Integral) and not isinstance(v, bool) for v in vals):
+            raise ParameterError(f"{name}: expected {n} integers, found {value!r}")
+        return tuple(int(v) for v in vals)
+
+    origin = ints("origin", origin, 2)
+    if display_window is not None:
+        display_window = ints("display_window", display_window, 4)
+        if display_window[2] < 1 or display_window[3] < 1:
+            raise ParameterError(f"display_window: expected a positive width and height, found {display_window}")
+    return origin, display_window
 
 
 def _identities(path: str) -> list:

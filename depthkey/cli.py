@@ -28,6 +28,10 @@ def _cmd_info(args) -> int:
     print(f"plate:        {os.path.abspath(args.plate)}")
     print(f"layout:       {plate.layout}")
     print(f"rgb raster:   {W}x{H}" + (" + alpha" if plate.alpha is not None else ""))
+    if plate.origin != (0, 0) or plate.display_window is not None:
+        x, y = plate.origin
+        dx, dy, dw, dh = plate.display_window or (x, y, W, H)
+        print(f"windows:      data {W}x{H} at ({x},{y}), display {dw}x{dh} at ({dx},{dy}) (kept in the results)")
     print(f"tof raster:   {w}x{h} ({int(valid.sum())} of {w * h} samples valid)")
     if valid.any():
         d = plate.depth[valid]

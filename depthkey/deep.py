@@ -51,7 +51,7 @@ from typing import Any, Mapping
 import numpy as np
 from numba import njit, prange
 
-from ._io import atomic_output, check_extension, check_writable
+from ._io import atomic_output, check_extension, check_windows, check_writable
 from .errors import OutputError, ParameterError, PlateError
 from .key import _as_labels, _as_rgb, _check_number, check_depth, edge_coverage, label_edges, superpixel_means
 
@@ -116,6 +116,8 @@ class DeepImage:
         ``(x, y)`` of the top-left pixel (the data window's minimum).
     display_size : (int, int) or None
         ``(width, height)`` of the display window (None: the data window).
+    display_origin : (int, int)
+        ``(x, y)`` of the display window's top-left pixel (used with ``display_size``).
     state : str
         One of :data:`DEEP_IMAGE_STATES`.
     manifest : dict of int to str
@@ -128,11 +130,13 @@ class DeepImage:
     def __init__(self, counts: np.ndarray, channels: dict[str, np.ndarray], *, origin: tuple[int, int] = (0, 0),
                  display_size: tuple[int, int] | None = None, state: str = "tidy",
                  manifest: Mapping[int, str] | None = None, attributes: Mapping[str, Any] | None = None,
-                 offsets: np.ndarray | None = None, _manifest_payload: bytes | None = None):
+                 offsets: np.ndarray | None = None, _manifest_payload: bytes | None = None,
+                 display_origin: tuple[int, int] = (0, 0)):
         self.counts = counts
         self.channels = dict(channels)
         self.origin = (int(origin[0]), int(origin[1]))
         self.display_size = display_size
+        self.display_origin = (int(display_origin[0]), int(display_origin[1]))
         self.state = state
         self._manifest = dict(manifest) if manifest is not None else None
         self._manifest_payload = _manifest_payload
@@ -733,7 +737,8 @@ def _header(image: DeepImage, chans: list[tuple[str, int]], compression: int, ma
     if image.display_size is None:
         disp = dw
     else:
-        disp = struct.pack("<iiii", 0, 0, image.display_size[0] - 1, image.display_size[1] - 1)
+        dx, dy = image.display_origin
+        disp = struct.pack("<iiii", dx, dy, dx + image.display_size[0] - 1, dy + image.display_size[1] - 1)
     attrs = [
         _attr("channels", "chlist", _chlist(chans)),
         _attr("compression", "compression", struct.pack("<B", compression)),
@@ -1055,6 +1060,8 @@ def write_deep(
     level: int = _ZLIB_LEVEL,
     frame: int | None = None,
     attributes: Mapping[str, Any] | None = None,
+    origin: tuple[int, int] = (0, 0),
+    display_window: tuple[int, int, int, int] | None = None,
 ) -> str:
     """Write a plate as a deep scanline OpenEXR: one sample per pixel, two at depth edges.
 
@@ -1075,6 +1082,10 @@ def write_deep(
         Stored as ``depthkey:frame``.
     attributes : mapping, optional
         Extra header attributes (str, int or float).
+    origin : (int, int)
+        ``(x, y)`` of the top-left pixel: the data window's origin (a plate's ``origin``).
+    display_window : (x, y, width, height), optional
+        The display window (a plate's ``display_window``); None = the data window.
 
     Returns
     -------
@@ -1089,10 +1100,14 @@ def write_deep(
         A name not ending in ``.exr``, or the output folder missing or not writable (checked
         before any work; no partial file).
     """
-    check_writable(path)
+    check_writable(check_extension(path, (".exr",), "deep EXR"))
     _check_write_args(compression, level)
+    origin, display_window = check_windows(origin, display_window)
     image = deep_samples(rgb, depth, labels=labels, alpha=alpha, threshold=threshold,
                          opacity_only=opacity_only, half=half, names=names)
+    image.origin = origin
+    if display_window is not None:
+        image.display_origin, image.display_size = display_window[:2], display_window[2:]
     from .calib import FORMAT_VERSION
 
     extra: dict[str, Any] = {"depthkey:version": FORMAT_VERSION}
@@ -1484,10 +1499,10 @@ def read_deep(path: str | os.PathLike, *, part: int | None = None) -> DeepImage:
     W, H = x1 - x0 + 1, y1 - y0 + 1
     if W <= 0 or H <= 0:
         raise PlateError(f"{path}: empty data window")
-    display = None
+    display, display_origin = None, (0, 0)
     if "displayWindow" in hdr:
         dx0, dy0, dx1, dy1 = struct.unpack("<iiii", hdr["displayWindow"][1])
-        display = (dx1 - dx0 + 1, dy1 - dy0 + 1)
+        display, display_origin = (dx1 - dx0 + 1, dy1 - dy0 + 1), (dx0, dy0)
     state_code = hdr.get("deepImageState", ("", b"\0"))[1]
     state = DEEP_IMAGE_STATES[state_code[0]] if state_code and state_code[0] < 4 else "messy"
     manifest_payload = hdr["idManifest"][1] if "idManifest" in hdr else None
@@ -1497,7 +1512,8 @@ def read_deep(path: str | os.PathLike, *, part: int | None = None) -> DeepImage:
         if v is not None and k not in _STRUCTURAL:
             attributes[k] = v
     if types[part] == "deeptile":
-        return _read_deep_oiio(path, part, chans, (x0, y0), display, state, manifest_payload, attributes)
+        return _read_deep_oiio(path, part, chans, (x0, y0), display, state, manifest_payload, attributes,
+                               display_origin)
     comp = hdr["compression"][1][0]
     if comp not in _LINES_PER_CHUNK:
         raise PlateError(f"{path}: compression {_COMPRESSION_NAMES.get(comp, comp)} is not valid for deep scanlines")
@@ -1631,11 +1647,12 @@ def read_deep(path: str | os.PathLike, *, part: int | None = None) -> DeepImage:
     for (name, code), base, sz in zip(chans, chan_base, sizes):
         channels[name] = flat[int(base):int(base) + total * int(sz) // 2].view(_PIXEL_TYPES[code]).astype(
             _PIXEL_TYPES[code].newbyteorder("="), copy=False)
-    return DeepImage(counts, channels, origin=(x0, y0), display_size=display, state=state,
+    return DeepImage(counts, channels, origin=(x0, y0), display_size=display, display_origin=display_origin, state=state,
                      attributes=attributes, _manifest_payload=manifest_payload)
 
 
-def _read_deep_oiio(path, part, chans, origin, display, state, manifest_payload, attributes) -> DeepImage:
+def _read_deep_oiio(path, part, chans, origin, display, state, manifest_payload, attributes,
+                    display_origin=(0, 0)) -> DeepImage:
     """Deep tiled (or anything else OpenImageIO reads): one Python call per sample."""
     import OpenImageIO as oiio
 
@@ -1670,5 +1687,5 @@ def _read_deep_oiio(path, part, chans, origin, display, state, manifest_payload,
                 arr[k] = getter(p, c, s)
                 k += 1
         channels[name] = arr
-    return DeepImage(counts, channels, origin=origin, display_size=display, state=state,
+    return DeepImage(counts, channels, origin=origin, display_size=display, display_origin=display_origin, state=state,
                      attributes=attributes, _manifest_payload=manifest_payload)

@@ -258,6 +258,8 @@ def write_layers(
     fps: float | None = None,
     attributes: Mapping[str, Any] | None = None,
     compression: str = "zip",
+    origin: tuple[int, int] = (0, 0),
+    display_window: tuple[int, int, int, int] | None = None,
 ) -> str:
     """Write depth layers as the layers of one multilayer EXR (atomically).
 
@@ -265,7 +267,8 @@ def write_layers(
     ``<name>.R, .G, .B, .A`` (half, premultiplied) and, if ``depth`` is given, ``depth.Z``
     (float, metres). Nuke lists each ``<name>`` as a layer; Blender's Image node shows it as
     a pass (an output socket) with its alpha. Attributes ``depthkey:layers`` (one
-    ``name=near..far`` per layer, metres) and ``depthkey:layerPlanes``.
+    ``name=near..far`` per layer, metres) and ``depthkey:layerPlanes``. ``origin`` and
+    ``display_window`` give the file a plate's windows (see :func:`depthkey.plate.write_result`).
 
     Returns
     -------
@@ -303,7 +306,7 @@ def write_layers(
     attrs.update(attributes or {})
     try:
         return write_result(path, plate, channels, frame=frame, timecode=timecode, fps=fps, attributes=attrs,
-                            compression=compression)
+                            compression=compression, origin=origin, display_window=display_window)
     except OutputError:
         raise
     except OSError as exc:  # e.g. the folder refuses new files

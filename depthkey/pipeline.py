@@ -207,14 +207,16 @@ def process_file(
         attrs["depthkey:layers"] = ";".join(f"{ly.name}={ly.near:g}..{ly.far:g}" for ly in result.depth_layers)
     written = {
         "exr": write_result(
-            targets["exr"], plate.rgb, result.layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps, attributes=attrs
+            targets["exr"], plate.rgb, result.layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps,
+            attributes=attrs, origin=plate.origin, display_window=plate.display_window,
         )
     }
     if config.deep:
         from .deep import write_deep
 
         written["deep"] = write_deep(targets["deep"], plate.rgb, result.depth, labels=result.labels, alpha=plate.alpha,
-                                     frame=plate.frame, attributes={"depthkey:source": attrs["depthkey:source"]})
+                                     frame=plate.frame, attributes={"depthkey:source": attrs["depthkey:source"]},
+                                     origin=plate.origin, display_window=plate.display_window)
     if preview is not None:
         from .viz import colorize_depth, display_rgb, side_by_side, write_png
 

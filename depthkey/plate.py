@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ._io import atomic_output, captured_stderr, check_extension
+from ._io import atomic_output, captured_stderr, check_extension, check_windows
 from .calib import FORMAT_VERSION, Calibration, load_calibration, sidecar_path
 from .errors import CalibrationError, OutputError, ParameterError, PlateError
 
@@ -53,6 +53,12 @@ class Plate:
     path : str
     ground_truth : dict of str to (H, W) float32
         Channels of a ``groundtruth`` part (``Z`` metres, ``mask.<name>``), empty for camera plates.
+    origin : (int, int)
+        ``(x, y)`` of the RGB data window's top-left pixel (``(0, 0)`` unless the plate has an
+        offset or overscan data window). The arrays hold the data window; results are written
+        with the same windows, so they line up with the plate in Nuke.
+    display_window : (x, y, width, height) or None
+        The RGB part's display window when it differs from the data window (overscan, crop).
     """
 
     rgb: np.ndarray
@@ -68,6 +74,8 @@ class Plate:
     layout: str = "depthkey-v1"
     path: str = ""
     ground_truth: dict[str, np.ndarray] = field(default_factory=dict)
+    origin: tuple[int, int] = (0, 0)
+    display_window: tuple[int, int, int, int] | None = None
 
     @property
     def rgb_size(self) -> tuple[int, int]:
@@ -186,6 +194,10 @@ def _meta_from_spec(spec) -> dict[str, Any]:
             meta["fps"] = float(num) / float(den) if den else None
         except (TypeError, ValueError):
             pass
+    meta["origin"] = (int(spec.x), int(spec.y))
+    display = (int(spec.full_x), int(spec.full_y), int(spec.full_width), int(spec.full_height))
+    if display != (int(spec.x), int(spec.y), int(spec.width), int(spec.height)):
+        meta["display_window"] = display
     return meta
 
 
@@ -609,13 +621,17 @@ def write_result(
     fps: float | None = None,
     attributes: Mapping[str, Any] | None = None,
     compression: str = "zip",
+    origin: tuple[int, int] = (0, 0),
+    display_window: tuple[int, int, int, int] | None = None,
 ) -> str:
     """Write a processed frame as one single-part multilayer EXR (atomically).
 
     Channel names follow the ``layer.channel`` convention that Nuke and Blender's Image node
     both show as passes: ``R, G, B`` (half, scene-linear Rec.709), then each entry of
     ``layers`` as given, e.g. ``depth.Z`` (float, metres at the RGB raster) and ``key.A``.
-    Channels named ``*.Z`` and ``*.id`` are stored as float, others as half.
+    Channels named ``*.Z`` and ``*.id`` are stored as float, others as half. ``origin`` (the
+    data window's top-left pixel) and ``display_window`` (``(x, y, width, height)``, None = the
+    data window) give the file a plate's windows (:attr:`Plate.origin`, :attr:`Plate.display_window`).
     """
     import OpenImageIO as oiio
 
@@ -630,7 +646,10 @@ def write_result(
         names.append(name)
         formats.append("float" if name.endswith((".Z", ".id")) else "half")
         arrays.append(_as_2d(f"layer {name!r}", arr, (H, W)))
+    origin, display_window = check_windows(origin, display_window)
     spec = _spec(W, H, names, "float", "result", compression, formats=formats)
+    spec.x, spec.y = origin
+    spec.full_x, spec.full_y, spec.full_width, spec.full_height = display_window or (*origin, W, H)
     # a single part carries no part name: Blender would take a named part for a render layer
     # and split the RGB from the depth/key passes
     spec.erase_attribute("name")

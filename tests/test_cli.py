@@ -369,3 +369,32 @@ def test_process_sequence_api(independent_plate, tmp_path):
     open(plates[8], "wb").write(b"not an exr")
     with pytest.raises(PlateError, match=r"^frame 8: .*shot\.0008\.exr"):  # the error's kind is kept
         depthkey.process_sequence(tmp_path / "shot.####.exr", tmp_path / "s.####.exr")
+
+
+def test_an_overscan_plate_keeps_its_windows_in_every_result(independent_plate, tmp_path):
+    """A plate whose RGB data window overscans the display window (as after undistortion): the
+    result EXR and the deep EXR carry the same data and display windows, so they line up with the
+    plate in a compositor; info reports them."""
+    from depthkey import read_deep, read_plate
+
+    rgb, z = step_scene()
+    H, W = rgb.shape[:2]
+    extra = {"dataWindow": ((-8, -4), (W - 9, H - 5)), "displayWindow": ((0, 0), (W - 17, H - 9))}
+    path = independent_plate(rgb=rgb, z=z, rgb_extra=extra, depth_extra={"displayWindow": extra["displayWindow"]})
+    plate = read_plate(path)
+    assert plate.origin == (-8, -4) and plate.display_window == (0, 0, W - 16, H - 8) and plate.rgb.shape == rgb.shape
+    r = run("info", path)
+    assert r.returncode == 0 and f"windows:      data {W}x{H} at (-8,-4), display {W - 16}x{H - 8} at (0,0)" in r.stdout
+    r = run("process", path, "-o", tmp_path / "r.exr", "--deep", "--near", "0.5", "--far", "2")
+    assert r.returncode == 0, r.stderr
+    spec = oiio.ImageInput.open(str(tmp_path / "r.exr")).spec()
+    assert (spec.x, spec.y, spec.width, spec.height) == (-8, -4, W, H)
+    assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, W - 16, H - 8)
+    deep = read_deep(tmp_path / "r.deep.exr")
+    assert deep.origin == (-8, -4) and deep.display_origin == (0, 0) and deep.display_size == (W - 16, H - 8)
+    dspec = oiio.ImageInput.open(str(tmp_path / "r.deep.exr")).spec()  # and OpenImageIO reads it so
+    assert (dspec.x, dspec.y, dspec.full_width, dspec.full_height) == (-8, -4, W - 16, H - 8)
+    # a plain plate keeps plain windows
+    r = run("process", independent_plate(name="plain.exr"), "-o", tmp_path / "p.exr")
+    spec = oiio.ImageInput.open(str(tmp_path / "p.exr")).spec()
+    assert (spec.x, spec.y, spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, 0, 0, W, H)

@@ -519,3 +519,20 @@ def test_a_folder_that_refuses_files_gives_an_output_error():
         pytest.skip("needs /proc")
     with pytest.raises(OutputError, match="cannot create a file"):
         write_deep("/proc/depthkey-test.exr", rgb, depth, labels=labels)
+
+
+def test_write_deep_keeps_a_plates_windows(tmp_path):
+    """Data window origin and display window (with an offset) survive our writer and our reader,
+    and OpenImageIO reads the same windows."""
+    import OpenImageIO as oiio
+
+    rgb, depth, labels, _ = disc_scene(16, 12)
+    path = write_deep(tmp_path / "d.exr", rgb, depth, labels=labels, origin=(-3, -2), display_window=(2, 1, 10, 8))
+    deep = read_deep(path)
+    assert deep.origin == (-3, -2) and deep.display_origin == (2, 1) and deep.display_size == (10, 8)
+    spec = oiio.ImageInput.open(str(path)).spec()
+    assert (spec.x, spec.y, spec.width, spec.height) == (-3, -2, 16, 12)
+    assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (2, 1, 10, 8)
+    with pytest.raises(ParameterError, match="display_window: expected 4 integers"):
+        write_deep(tmp_path / "e.exr", rgb, depth, labels=labels, display_window=(0, 0, 10))
+    assert sorted(os.listdir(tmp_path)) == ["d.exr"]

@@ -169,6 +169,21 @@ def test_write_layers_multilayer_exr(tmp_path):
     assert os.listdir(tmp_path) == ["layers.exr"]
 
 
+def test_write_layers_keeps_a_plates_windows(tmp_path):
+    from depthkey.errors import ParameterError
+
+    rgb, depth, _, _ = disc_scene(16, 12)
+    layers = depth_layers(rgb, depth, planes=[2.0])
+    path = write_layers(tmp_path / "l.exr", layers, origin=(-2, -1), display_window=(0, 0, 12, 10))
+    spec = _channels(path)[3]
+    assert (spec.x, spec.y, spec.width, spec.height) == (-2, -1, 16, 12)
+    assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, 12, 10)
+    for bad in ({"origin": (0.5, 0)}, {"origin": (0,)}, {"display_window": (0, 0, 0, 10)}):
+        with pytest.raises(ParameterError, match="origin|display_window"):
+            write_layers(tmp_path / "bad.exr", layers, **bad)
+    assert sorted(os.listdir(tmp_path)) == ["l.exr"]
+
+
 def test_write_layers_refuses_an_unwritable_path(tmp_path):
     rgb, depth, _, _ = disc_scene(16, 12)
     layers = depth_layers(rgb, depth, planes=[2.0])
