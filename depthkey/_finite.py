@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["all_finite", "not_finite_bits"]
+__all__ = ["all_finite", "describe_not_finite", "not_finite_bits"]
 
 
 @njit(cache=True, inline="always")
@@ -46,3 +46,23 @@ def all_finite(a) -> bool:
     if a.dtype != np.float32:
         a = a.astype(np.float32)
     return bool(_all_finite_flat(np.ascontiguousarray(a).reshape(-1)))
+
+
+def describe_not_finite(a, channels: str = "RGB", origin: tuple[int, int] = (0, 0)) -> str:
+    """``"4 NaN/inf values, the first at x=10, y=10 (channel R)"`` for an (H, W[, C]) array with
+    non-finite values (counted here, so call it only when :func:`all_finite` fails); ``origin``
+    is added to the position (an EXR data window's top-left pixel)."""
+    a = np.asarray(a)
+    bad = ~np.isfinite(a)
+    n = int(np.count_nonzero(bad))
+    if n == 0:
+        return "no NaN/inf value"
+    first = np.unravel_index(int(np.argmax(bad)), a.shape)
+    if a.ndim >= 2:
+        where = f"the first at x={first[1] + origin[0]}, y={first[0] + origin[1]}"
+    else:
+        where = f"the first at index {first[0]}"
+    if a.ndim == 3:
+        c = int(first[2])
+        where += f" (channel {channels[c] if c < len(channels) else c})"
+    return f"{n} NaN/inf value{'s' if n != 1 else ''}, {where}"

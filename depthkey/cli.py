@@ -40,6 +40,10 @@ def _cmd_info(args) -> int:
     if extras:
         print(f"tof channels: Z, {', '.join(extras)}")
     print(f"encoding:     {plate.color_encoding}")
+    from ._finite import all_finite, describe_not_finite
+
+    if not all_finite(plate.rgb):
+        print(f"warning:      the RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}: process refuses it")
     if plate.frame is not None:
         print(f"frame:        {plate.frame}")
     if plate.timecode:

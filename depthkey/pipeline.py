@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .calib import sidecar_path
-from .errors import ParameterError
+from ._finite import all_finite, describe_not_finite
+from .errors import ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
@@ -194,6 +195,9 @@ def process_file(
     # fail before the work, not after it: names, folders, and never an input overwritten
     check_distinct(_checked_outputs(out_path, config, preview), _inputs([plate_path], calibration))
     plate = read_plate(plate_path, calibration=calibration)
+    if not all_finite(plate.rgb):  # name the file, not an array (CG renders can hold NaN pixels)
+        raise PlateError(f"{plate_path}: its RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}; depthkey needs finite "
+                         "RGB (remove them first, e.g. with a NaN-killing pass)")
     result = process_plate(plate, config)
     attrs = {
         "depthkey:method": config.method + (" (fast)" if config.fast and config.method == "superpixel" else ""),

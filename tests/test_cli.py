@@ -398,3 +398,19 @@ def test_an_overscan_plate_keeps_its_windows_in_every_result(independent_plate, 
     r = run("process", independent_plate(name="plain.exr"), "-o", tmp_path / "p.exr")
     spec = oiio.ImageInput.open(str(tmp_path / "p.exr")).spec()
     assert (spec.x, spec.y, spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, 0, 0, W, H)
+
+
+def test_a_plate_with_nan_pixels_is_refused_with_where_they_are(independent_plate, tmp_path):
+    rgb, z = step_scene()
+    rgb[10, 12, 0] = np.nan
+    rgb[40, 30] = np.inf
+    H, W = rgb.shape[:2]
+    extra = {"dataWindow": ((-5, -2), (W - 6, H - 3)), "displayWindow": ((0, 0), (W - 11, H - 5))}
+    path = independent_plate(rgb=rgb, z=z, rgb_extra=extra, depth_extra={"displayWindow": extra["displayWindow"]})
+    r = run("process", path, "-o", tmp_path / "r.exr")
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    # positions in the file's pixel coordinates (the data window starts at -5, -2)
+    assert f"{path}: its RGB has 4 NaN/inf values, the first at x=7, y=8 (channel R)" in r.stderr, r.stderr
+    assert not (tmp_path / "r.exr").exists()
+    r = run("info", path)
+    assert r.returncode == 0 and "warning:      the RGB has 4 NaN/inf values, the first at x=7, y=8" in r.stdout

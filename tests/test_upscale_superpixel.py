@@ -423,5 +423,6 @@ def test_non_finite_rgb_is_one_clear_error_on_every_path(kwargs, crop):
     kw = dict(kwargs)
     if kw.get("labels") == "given":
         kw["labels"] = np.arange(rgb.shape[0] * rgb.shape[1], dtype=np.int32).reshape(rgb.shape[:2]) // 97
-    with pytest.raises(ParameterError, match=r"^rgb: expected finite values, found 2 NaN/inf values$"):
+    with pytest.raises(ParameterError, match=r"^rgb: expected finite values, found 2 NaN/inf values, "
+                                             r"the first at x=9, y=7 \(channel G\)$"):
         upscale(rgb, tof, method="superpixel", **kw)

@@ -49,8 +49,9 @@ HOLE_RADIUS = 4
 
 def rgb_not_finite(rgb) -> ParameterError:
     """The error for an ``rgb`` with NaN/inf values (counted here)."""
-    n = int(rgb.size - np.count_nonzero(np.isfinite(rgb)))
-    return ParameterError(f"rgb: expected finite values, found {n} NaN/inf values")
+    from .._finite import describe_not_finite
+
+    return ParameterError(f"rgb: expected finite values, found {describe_not_finite(rgb)}")
 
 
 def check_inputs(rgb, depth, *, finite_rgb: bool = True):
