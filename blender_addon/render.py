@@ -157,6 +157,9 @@ def run(args) -> int:
     _set_output_format(scene, out_pattern)  # before _target: Blender's frame_path adds the format's extension
     plan = [(f, frames.expand(args.plate, f) if frames.has_token(args.plate) else args.plate,
              _target(scene, out_pattern, f)) for f in wanted]
+    for f, plate, _ in plan:  # every plate of the range, before the first render
+        if not os.path.isfile(plate):
+            raise RenderError(f"{plate}: plate for frame {f} not found")
     _check_targets(dk, plan, args)
     work = os.path.abspath(args.work_dir or os.path.join(os.path.dirname(out_pattern), "depthkey"))
     os.makedirs(work, exist_ok=True)
@@ -171,8 +174,6 @@ def run(args) -> int:
     config = dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far, softness=args.softness or 0.0,
                               invert=args.invert)
     for f, plate, target in plan:
-        if not os.path.isfile(plate):
-            raise RenderError(f"{plate}: plate for frame {f} not found")
         t0 = time.time()
         result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration)["exr"]
         _feed(bpy, scene, result, args)

@@ -1,7 +1,8 @@
-"""One frame, end to end: plate -> registered depth -> upscaled depth -> keys, layers, deep."""
+"""One frame, end to end: plate -> registered depth -> upscaled depth -> keys, layers, deep; and a sequence of frames."""
 
 from __future__ import annotations
 
+import operator
 import os
 from dataclasses import dataclass, field
 
@@ -261,7 +262,13 @@ def sequence_plan(
         if not wanted:
             raise ParameterError(f"{plate_pattern}: no frame of the sequence found")
     else:
-        wanted = fr.parse_frames(frames) if isinstance(frames, str) else sorted({int(f) for f in frames})
+        if isinstance(frames, str):
+            wanted = fr.parse_frames(frames)
+        else:
+            try:
+                wanted = sorted({operator.index(f) for f in frames})
+            except TypeError:
+                raise ParameterError(f"frames: expected a frame spec ('1001-1010') or whole numbers, found {frames!r}") from None
         if not wanted:
             raise ParameterError("frames: expected at least one frame, found none")
     for flag, pattern in (("output", out_pattern), ("preview", preview)):

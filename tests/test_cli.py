@@ -366,6 +366,9 @@ def test_process_sequence_api(independent_plate, tmp_path):
                                      progress=lambda f, i, n, written, s: seen.append((f, i, n, written["exr"])))
     assert [d["exr"] for d in done] == [str(tmp_path / "r.07.exr"), str(tmp_path / "r.08.exr")]
     assert seen == [(7, 0, 2, done[0]["exr"]), (8, 1, 2, done[1]["exr"])]
+    for bad in ([7.5], [None], 1001, []):
+        with pytest.raises(depthkey.errors.ParameterError, match="frames: expected"):
+            depthkey.process_sequence(tmp_path / "shot.####.exr", tmp_path / "x.####.exr", frames=bad)
     open(plates[8], "wb").write(b"not an exr")
     with pytest.raises(PlateError, match=r"^frame 8: .*shot\.0008\.exr"):  # the error's kind is kept
         depthkey.process_sequence(tmp_path / "shot.####.exr", tmp_path / "s.####.exr")

@@ -104,6 +104,13 @@ def test_render_fails_with_exit_status_1(composite_blend, tmp_path, capsys):
     assert render.main(base + ["--plate", str(tmp_path / "missing.####.exr"), "--frames", "1001"]) == 1
     err = capsys.readouterr().err
     assert "missing.1001.exr" in err and "Traceback" not in err
+    # a plate missing late in the range fails before the first frame is rendered
+    import shutil
+
+    shutil.copy(SAMPLE, tmp_path / "seq.1001.exr")
+    assert render.main(base + ["--plate", str(tmp_path / "seq.####.exr"), "--frames", "1001-1003"]) == 1
+    assert "seq.1002.exr: plate for frame 1002 not found" in capsys.readouterr().err
+    assert not (tmp_path / "depthkey").exists()
     assert render.main(base + ["--plate", str(SAMPLE), "--frames", "1001-1002", "--out", str(tmp_path / "r.exr")]) == 1
     assert "frame token" in capsys.readouterr().err
     assert render.main(["--scene", str(tmp_path / "nope.blend"), "--plate", str(SAMPLE), "--out", "x.exr"]) == 1
