@@ -93,14 +93,15 @@ def _on_disk(pattern: str) -> list[tuple[int, str]]:
     for n in names:
         m = rx.fullmatch(n)
         path = os.path.join(folder, n)
-        if m and os.path.isfile(path) and len(set(map(int, m.groups()))) == 1:
+        # the name expand() gives that frame (so shot.999.exr is no frame of shot.####.exr)
+        if m and expand(name, int(m.group(1))) == n and os.path.isfile(path):
             found.append((int(m.group(1)), path))
     return sorted(found)
 
 
 def sequence_files(pattern: str) -> list[str]:
-    """The files on disk that ``pattern`` names: every frame of ``shot.####.exr`` (any number of
-    digits, as :func:`expand` pads), or the one file of a pattern without a token."""
+    """The files on disk that ``pattern`` names: every frame of ``shot.####.exr`` named as
+    :func:`expand` names it (at least 4 digits), or the one file of a pattern without a token."""
     if not has_token(pattern):
         return [pattern] if os.path.isfile(pattern) else []
     return [path for _, path in _on_disk(pattern)]

@@ -31,11 +31,12 @@ def test_frame_patterns():
 
 
 def test_sequence_files(tmp_path):
-    for name in ("shot.1001.exr", "shot.0999.exr", "shot.12345.exr", "shot.-001.exr", "shot.1001.exr.bak",
-                 "shot.abcd.exr", "shotX1001.exr", "take.1001.exr"):
+    for name in ("shot.1001.exr", "shot.0999.exr", "shot.12345.exr", "shot.-0001.exr", "shot.1001.exr.bak",
+                 "shot.abcd.exr", "shotX1001.exr", "take.1001.exr", "shot.998.exr", "shot.00997.exr"):
         (tmp_path / name).write_bytes(b"")
     (tmp_path / "shot.1002.exr").mkdir()  # a folder is no plate
-    want = [str(tmp_path / n) for n in ("shot.-001.exr", "shot.0999.exr", "shot.1001.exr", "shot.12345.exr")]
+    # shot.998.exr / shot.00997.exr are not what #### expands 998 / 997 to
+    want = [str(tmp_path / n) for n in ("shot.-0001.exr", "shot.0999.exr", "shot.1001.exr", "shot.12345.exr")]
     assert frames.sequence_files(str(tmp_path / "shot.####.exr")) == want
     assert frames.sequence_files(str(tmp_path / "shot.%04d.exr")) == want
     assert frames.sequence_files(str(tmp_path / "take.1001.exr")) == [str(tmp_path / "take.1001.exr")]
@@ -43,6 +44,7 @@ def test_sequence_files(tmp_path):
     assert frames.sequence_files(str(tmp_path / "nofolder" / "s.####.exr")) == []
     assert frames.sequence_frames(str(tmp_path / "shot.####.exr")) == [-1, 999, 1001, 12345]
     assert frames.sequence_frames(str(tmp_path / "take.1001.exr")) == []
+    assert frames.sequence_frames(str(tmp_path / "shot.%d.exr")) == [998, 1001, 12345]  # unpadded names only
     (tmp_path / "two.0007.v0007.exr").write_bytes(b"")
     (tmp_path / "two.0007.v0008.exr").write_bytes(b"")  # the tokens of one name are one frame
     assert frames.sequence_frames(str(tmp_path / "two.####.v####.exr")) == [7]
