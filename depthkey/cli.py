@@ -65,7 +65,7 @@ def _cmd_process(args) -> int:
         near, far = args.key
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
                            antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
-                           segmentation=args.segmentation, n_segments=args.superpixels)
+                           segmentation=args.segmentation, n_segments=args.superpixels, rgb_encoding=args.rgb_encoding)
     if has_token(args.plate):
         def progress(frame, i, count, written, seconds):
             paths = ", ".join(f"{kind} {path}" for kind, path in written.items())
@@ -165,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layers", type=_layers, metavar="N|D1,D2..",
                    help="depth layers: a count (split at histogram valleys) or depth planes in metres, e.g. 1.8,2.6")
     p.add_argument("--deep", action="store_true", help="also write a deep EXR <OUT>.deep.exr (R,G,B,A,Z,ZBack,id)")
+    p.add_argument("--rgb-encoding", default="linear-rec709", metavar="ENC",
+                   help="encoding of the results' RGB: linear-rec709 (default, Blender's scene-linear), linear-acescg, "
+                        "linear-aces2065-1, linear-awg3 or linear-awg4; named in depthkey:colorEncoding and chromaticities")
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
     p.add_argument("--preview", metavar="PNG",
                    help="also write a side-by-side preview (RGB | depth | key), .png or .jpg (a pattern for a sequence)")

@@ -58,6 +58,8 @@ from .errors import ColorEncodingError, ParameterError
 __all__ = [
     "COLOR_ENCODINGS",
     "DEFAULT_ENCODING",
+    "LINEAR_ENCODINGS",
+    "chromaticities",
     "decode_to_linear",
     "encode_from_linear",
     "rgb_to_lab",
@@ -102,6 +104,19 @@ _ENCODINGS = {
 #: Supported plate colour encodings: name -> one-line description (read-only mapping).
 #: ``tuple(COLOR_ENCODINGS)`` gives the names, the default first.
 COLOR_ENCODINGS = MappingProxyType({k: v.description for k, v in _ENCODINGS.items()})
+
+#: The scene-linear encodings (a gamut, no transfer curve): what results can be written in, since
+#: premultiplied layers and deep samples need linear RGB.
+LINEAR_ENCODINGS = tuple(k for k, v in _ENCODINGS.items() if v.curve == 0)
+
+
+def chromaticities(encoding: str) -> tuple[float, ...]:
+    """The OpenEXR ``chromaticities`` of an encoding's primaries: ``(Rx, Ry, Gx, Gy, Bx, By, Wx, Wy)``
+    (CIE xy, from colour-science), so that OCIO-aware readers know the gamut of the RGB."""
+    import colour
+
+    cs = colour.RGB_COLOURSPACES[_lookup(encoding, "encoding").colourspace]
+    return tuple(float(v) for v in np.concatenate([np.ravel(cs.primaries), np.ravel(cs.whitepoint)]))
 
 # --------------------------------------------------------------------------------------------
 # Published transfer-function constants. Each curve gets a float64 vector of 12 parameters:

@@ -771,8 +771,11 @@ def _header(image: DeepImage, chans: list[tuple[str, int]], compression: int, ma
             attrs.append(_attr(key, "int", struct.pack("<i", int(value))))
         elif isinstance(value, (float, np.floating)):
             attrs.append(_attr(key, "float", struct.pack("<f", float(value))))
+        elif key == "chromaticities" and isinstance(value, (tuple, list)) and len(value) == 8:
+            attrs.append(_attr(key, "chromaticities", struct.pack("<8f", *(float(v) for v in value))))
         else:
-            raise ParameterError(f"attribute {key!r} must be a str, int or float, found {type(value).__name__}")
+            raise ParameterError(f"attribute {key!r} must be a str, int or float (or 'chromaticities' 8 "
+                                 f"numbers), found {type(value).__name__}")
     version = 2 | _NONIMAGE | (_LONGNAMES if long_names else 0)
     return struct.pack("<ii", _MAGIC, version) + b"".join(attrs) + b"\0", H
 
@@ -1433,6 +1436,8 @@ def _attr_value(typ: str, payload: bytes):
         return struct.unpack("<f", payload)[0]
     if typ == "double" and len(payload) == 8:
         return struct.unpack("<d", payload)[0]
+    if typ == "chromaticities" and len(payload) == 32:
+        return struct.unpack("<8f", payload)
     return None
 
 

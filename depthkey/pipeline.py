@@ -10,6 +10,7 @@ import numpy as np
 
 from .calib import sidecar_path
 from ._finite import all_finite, describe_not_finite
+from .color import chromaticities
 from .errors import ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
@@ -47,6 +48,11 @@ class ProcessConfig:
         Depth layers: a number of layers split at histogram valleys, or the depth planes (metres).
     deep : bool
         Also write a deep EXR (``<out>.deep.exr``).
+    rgb_encoding : str
+        Encoding of the RGB written to the results (the plate and the depth layers' RGB, the deep
+        samples): one of ``depthkey.color.LINEAR_ENCODINGS``, default ``linear-rec709`` (the working
+        space, what Blender's compositor expects); e.g. ``linear-acescg`` for an ACES pipeline. The
+        results name it in ``depthkey:colorEncoding`` and in the standard ``chromaticities``.
     method_params : dict
         Extra keyword arguments for the upscaler.
     """
@@ -62,6 +68,7 @@ class ProcessConfig:
     antialias: bool = False
     layers: int | tuple | list | None = None
     deep: bool = False
+    rgb_encoding: str = "linear-rec709"
     method_params: dict = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -74,6 +81,11 @@ class ProcessConfig:
             raise ParameterError(f"n_segments must be a positive whole number, found {self.n_segments!r}")
         if isinstance(self.layers, int) and self.layers < 2:
             raise ParameterError(f"layers must be at least 2, found {self.layers}")
+        from .color import LINEAR_ENCODINGS
+
+        if self.rgb_encoding not in LINEAR_ENCODINGS:
+            raise ParameterError(f"rgb_encoding: expected a scene-linear encoding ({', '.join(LINEAR_ENCODINGS)}), "
+                                 f"found {self.rgb_encoding!r} (premultiplied layers and deep samples need linear RGB)")
 
 
 @dataclass
@@ -176,6 +188,21 @@ def _inputs(plates, calibration) -> list[tuple[str, str]]:
     return found + [("calibration sidecar", sidecar_path(p)) for p in plates if os.path.exists(sidecar_path(p))]
 
 
+def _encoded(rgb: np.ndarray, layers: dict, encoding: str) -> tuple[np.ndarray, dict]:
+    """The plate RGB and the depth layers' RGB channels in ``encoding`` (a linear gamut)."""
+    if encoding == "linear-rec709":
+        return rgb, layers
+    from .color import encode_from_linear
+
+    out = dict(layers)
+    for name in layers:
+        if name.endswith(".R") and f"{name[:-2]}.G" in layers and f"{name[:-2]}.B" in layers:
+            stem = name[:-2]
+            enc = encode_from_linear(np.stack([layers[f"{stem}.{c}"] for c in "RGB"], axis=-1), encoding)
+            out.update({f"{stem}.{c}": enc[..., i] for i, c in enumerate("RGB")})
+    return encode_from_linear(rgb, encoding), out
+
+
 def process_file(
     plate_path: str | os.PathLike,
     out_path: str | os.PathLike,
@@ -200,10 +227,12 @@ def process_file(
         raise PlateError(f"{plate_path}: its RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}; depthkey needs finite "
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
     result = process_plate(plate, config)
+    rgb, layers = _encoded(plate.rgb, result.layers, config.rgb_encoding)
     attrs = {
         "depthkey:method": config.method + (" (fast)" if config.fast and config.method == "superpixel" else ""),
         "depthkey:source": os.path.basename(os.fspath(plate_path)),
-        "depthkey:colorEncoding": "linear-rec709",
+        "depthkey:colorEncoding": config.rgb_encoding,
+        "chromaticities": chromaticities(config.rgb_encoding),
     }
     if config.near is not None:
         attrs["depthkey:keyNear"] = float(config.near)
@@ -212,15 +241,16 @@ def process_file(
         attrs["depthkey:layers"] = ";".join(f"{ly.name}={ly.near:g}..{ly.far:g}" for ly in result.depth_layers)
     written = {
         "exr": write_result(
-            targets["exr"], plate.rgb, result.layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps,
+            targets["exr"], rgb, layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps,
             attributes=attrs, origin=plate.origin, display_window=plate.display_window,
         )
     }
     if config.deep:
         from .deep import write_deep
 
-        written["deep"] = write_deep(targets["deep"], plate.rgb, result.depth, labels=result.labels, alpha=plate.alpha,
-                                     frame=plate.frame, attributes={"depthkey:source": attrs["depthkey:source"]},
+        deep_attrs = {k: attrs[k] for k in ("depthkey:source", "depthkey:colorEncoding", "chromaticities")}
+        written["deep"] = write_deep(targets["deep"], rgb, result.depth, labels=result.labels, alpha=plate.alpha,
+                                     frame=plate.frame, attributes=deep_attrs,
                                      origin=plate.origin, display_window=plate.display_window)
     if preview is not None:
         from .viz import colorize_depth, display_rgb, side_by_side, write_png

@@ -662,6 +662,12 @@ def write_result(
             spec.attribute(key, int(value))
         elif isinstance(value, float):
             spec.attribute(key, oiio.TypeFloat, value)
+        elif isinstance(value, (tuple, list)) and value and all(isinstance(v, (int, float)) for v in value):
+            # float[n]; "chromaticities" float[8] becomes the standard EXR attribute
+            spec.attribute(key, oiio.TypeDesc(f"float[{len(value)}]"), tuple(float(v) for v in value))
+        else:
+            raise ParameterError(f"attribute {key!r} must be a str, int, float or a sequence of numbers, "
+                                 f"found {type(value).__name__}")
     px = np.stack([np.asarray(a, dtype=np.float32) for a in arrays], axis=-1)
     check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:

@@ -417,3 +417,50 @@ def test_a_plate_with_nan_pixels_is_refused_with_where_they_are(independent_plat
     assert not (tmp_path / "r.exr").exists()
     r = run("info", path)
     assert r.returncode == 0 and "warning:      the RGB has 4 NaN/inf values, the first at x=7, y=8" in r.stdout
+
+
+def test_results_in_another_linear_gamut_say_so(independent_plate, tmp_path):
+    """--rgb-encoding linear-acescg: the plate's RGB, the layers' RGB and the deep samples are
+    converted to ACEScg; depthkey:colorEncoding and the standard chromaticities attribute name it.
+    The default results carry Rec.709 / D65 chromaticities."""
+    import colour
+
+    from depthkey import read_deep, read_plate
+    from depthkey.color import encode_from_linear
+
+    path = independent_plate()
+    r = run("process", path, "-o", tmp_path / "a.exr", "--rgb-encoding", "linear-acescg", "--layers", "1.5", "--deep",
+            "--near", "0.5", "--far", "2")
+    assert r.returncode == 0, r.stderr
+    inp = oiio.ImageInput.open(str(tmp_path / "a.exr"))
+    spec = inp.spec()
+    names = list(spec.channelnames)
+    px = inp.read_image(0, 0, 0, len(names), "float")
+    inp.close()
+    ap1 = colour.RGB_COLOURSPACES["ACEScg"]
+    assert spec.getattribute("depthkey:colorEncoding") == "linear-acescg"
+    np.testing.assert_allclose(spec.getattribute("chromaticities"),
+                               np.concatenate([ap1.primaries.ravel(), ap1.whitepoint]), atol=1e-6)
+    plate_rgb = read_plate(path).rgb
+    want = encode_from_linear(plate_rgb, "linear-acescg")
+    got = px[..., [names.index(c) for c in "RGB"]]
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
+    assert np.abs(got - plate_rgb).max() > 0.05  # really converted (the orange side moves)
+    # the near layer holds the orange half, premultiplied: its RGB converted like the plate's
+    near = [n for n in names if n.startswith("layer0") and n.endswith(".R")][0][:-2]
+    layer = px[..., [names.index(f"{near}.{c}") for c in "RGB"]]
+    np.testing.assert_allclose(layer[50, 10], want[50, 10], rtol=2e-3, atol=1e-4)
+    deep = read_deep(tmp_path / "a.deep.exr")
+    assert deep.attributes["depthkey:colorEncoding"] == "linear-acescg"
+    np.testing.assert_allclose(deep.attributes["chromaticities"], spec.getattribute("chromaticities"))
+    first = deep.offsets[50 * deep.counts.shape[1] + 10]  # an interior pixel: one opaque sample
+    np.testing.assert_allclose([deep.channels[c][first] for c in "RGB"], want[50, 10], rtol=2e-3, atol=1e-3)
+    # default: Rec.709 primaries, D65
+    r = run("process", path, "-o", tmp_path / "d.exr")
+    spec = oiio.ImageInput.open(str(tmp_path / "d.exr")).spec()
+    np.testing.assert_allclose(spec.getattribute("chromaticities"), (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290),
+                               atol=1e-4)
+    assert spec.getattribute("depthkey:colorEncoding") == "linear-rec709"
+    r = run("process", path, "-o", tmp_path / "e.exr", "--rgb-encoding", "acescct")
+    assert r.returncode == 1 and "rgb_encoding: expected a scene-linear encoding" in r.stderr and "found 'acescct'" in r.stderr
+    assert not (tmp_path / "e.exr").exists()

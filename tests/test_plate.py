@@ -234,6 +234,24 @@ def test_exr_writers_refuse_a_name_of_another_format(tmp_path):
     assert read_plate(tmp_path / "X.EXR").depth.shape == z.shape
 
 
+def test_write_result_attributes_of_every_kind_or_a_clear_error(tmp_path):
+    import OpenImageIO as oiio
+
+    from depthkey import write_result
+    from depthkey.errors import ParameterError
+
+    rgb, _ = step_scene()
+    z = {"depth.Z": np.ones(rgb.shape[:2], np.float32)}
+    path = write_result(tmp_path / "r.exr", rgb, z, attributes={"a:s": "x", "a:i": 3, "a:f": 0.5, "a:v": (1, 2.5)})
+    spec = oiio.ImageInput.open(path).spec()
+    assert (spec.getattribute("a:s"), spec.getattribute("a:i"), spec.getattribute("a:f")) == ("x", 3, 0.5)
+    assert tuple(spec.getattribute("a:v")) == (1.0, 2.5)
+    for bad in ({"a:d": {"k": 1}}, {"a:n": None}, {"a:e": ()}, {"a:m": ("x", 1)}):
+        with pytest.raises(ParameterError, match="must be a str, int, float or a sequence of numbers"):
+            write_result(tmp_path / "bad.exr", rgb, z, attributes=bad)  # was silently dropped
+    assert sorted(os.listdir(tmp_path)) == ["r.exr"]
+
+
 def test_a_failing_exr_write_names_the_file_asked_for(tmp_path):
     """OpenImageIO's own failure (here: the temporary file's folder is gone) is reported under the
     output name, never the hidden temporary one."""
