@@ -242,7 +242,7 @@ def process_file(
     written = {
         "exr": write_result(
             targets["exr"], rgb, layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps,
-            attributes=attrs, origin=plate.origin, display_window=plate.display_window,
+            attributes=attrs, origin=plate.origin, display_window=plate.display_window, metadata=plate.metadata,
         )
     }
     if config.deep:

@@ -59,6 +59,10 @@ class Plate:
         with the same windows, so they line up with the plate in Nuke.
     display_window : (x, y, width, height) or None
         The RGB part's display window when it differs from the data window (overscan, crop).
+    metadata : dict of str to (str, value)
+        The RGB part's other header attributes (camera metadata, ``owner``, ``capDate``,
+        ``pixelAspectRatio``, ...) as OpenImageIO names them, each with its OpenImageIO type
+        name: :func:`write_result` writes them back, so results keep the plate's metadata.
     """
 
     rgb: np.ndarray
@@ -76,6 +80,7 @@ class Plate:
     ground_truth: dict[str, np.ndarray] = field(default_factory=dict)
     origin: tuple[int, int] = (0, 0)
     display_window: tuple[int, int, int, int] | None = None
+    metadata: dict = field(default_factory=dict)
 
     @property
     def rgb_size(self) -> tuple[int, int]:
@@ -174,6 +179,14 @@ def _attr(spec, name: str):
     return p
 
 
+#: Header attributes a result does not take over from its plate: the file's structure, what
+#: depthkey writes itself (frame, time code, rate, encoding) and OpenImageIO's own bookkeeping.
+_NOT_PASSED = frozenset({"compression", "name", "type", "version", "channels", "chunkCount", "tiles", "lineOrder",
+                         "dataWindow", "displayWindow", "chromaticities", "smpte:TimeCode", "FramesPerSecond",
+                         "frame"})
+_NOT_PASSED_PREFIXES = ("oiio:", "openexr:", "depthkey:")
+
+
 def _meta_from_spec(spec) -> dict[str, Any]:
     meta: dict[str, Any] = {}
     frame = spec.getattribute("depthkey:frame")
@@ -194,6 +207,8 @@ def _meta_from_spec(spec) -> dict[str, Any]:
             meta["fps"] = float(num) / float(den) if den else None
         except (TypeError, ValueError):
             pass
+    meta["metadata"] = {a.name: (str(a.type), a.value) for a in spec.extra_attribs
+                        if a.name not in _NOT_PASSED and not a.name.startswith(_NOT_PASSED_PREFIXES)}
     meta["origin"] = (int(spec.x), int(spec.y))
     display = (int(spec.full_x), int(spec.full_y), int(spec.full_width), int(spec.full_height))
     if display != (int(spec.x), int(spec.y), int(spec.width), int(spec.height)):
@@ -623,6 +638,7 @@ def write_result(
     compression: str = "zip",
     origin: tuple[int, int] = (0, 0),
     display_window: tuple[int, int, int, int] | None = None,
+    metadata: Mapping[str, tuple[str, Any]] | None = None,
 ) -> str:
     """Write a processed frame as one single-part multilayer EXR (atomically).
 
@@ -631,7 +647,10 @@ def write_result(
     ``layers`` as given, e.g. ``depth.Z`` (float, metres at the RGB raster) and ``key.A``.
     Channels named ``*.Z`` and ``*.id`` are stored as float, others as half. ``origin`` (the
     data window's top-left pixel) and ``display_window`` (``(x, y, width, height)``, None = the
-    data window) give the file a plate's windows (:attr:`Plate.origin`, :attr:`Plate.display_window`).
+    data window) give the file a plate's windows (:attr:`Plate.origin`, :attr:`Plate.display_window`),
+    ``metadata`` its other header attributes (:attr:`Plate.metadata`: name -> (OpenImageIO type
+    name, value); one OpenImageIO cannot store again is left out); ``attributes`` and the frame /
+    time code / rate given here take precedence.
     """
     import OpenImageIO as oiio
 
@@ -653,6 +672,11 @@ def write_result(
     # a single part carries no part name: Blender would take a named part for a render layer
     # and split the RGB from the depth/key passes
     spec.erase_attribute("name")
+    for key, (typ, value) in (metadata or {}).items():
+        try:
+            spec.attribute(key, oiio.TypeDesc(typ), value)
+        except (TypeError, ValueError, RuntimeError):  # passed through as far as it goes: never a reason to fail
+            continue
     spec.attribute("depthkey:version", FORMAT_VERSION)
     _set_meta(spec, frame=frame, timecode=timecode, fps=fps)
     for key, value in (attributes or {}).items():

@@ -464,3 +464,24 @@ def test_results_in_another_linear_gamut_say_so(independent_plate, tmp_path):
     r = run("process", path, "-o", tmp_path / "e.exr", "--rgb-encoding", "acescct")
     assert r.returncode == 1 and "rgb_encoding: expected a scene-linear encoding" in r.stderr and "found 'acescct'" in r.stderr
     assert not (tmp_path / "e.exr").exists()
+
+
+def test_results_keep_the_plates_metadata(independent_plate, tmp_path):
+    """Camera and production metadata on the plate's RGB part (as OpenEXR writes it) reach the
+    result EXR unchanged; depthkey's own attributes and the file's structure are its own."""
+    import OpenEXR
+
+    m = np.arange(16, dtype=np.float32).reshape(4, 4)
+    extra = {"owner": "Studio A", "capDate": "2026:12:01 10:11:12", "pixelAspectRatio": 2.0,
+             "com.arri.camera.serial": "K1.71234", "camera:iso": 800, "worldToCamera": m,
+             "lens:focus": np.array([1.5, 2.5], np.float32), "depthkey:method": "stale", "compression": OpenEXR.PIZ_COMPRESSION}
+    path = independent_plate(rgb_extra=extra, depth_extra={"pixelAspectRatio": 2.0})  # shared by all parts
+    r = run("process", path, "-o", tmp_path / "r.exr")
+    assert r.returncode == 0, r.stderr
+    h = OpenEXR.File(str(tmp_path / "r.exr")).header()
+    for key in ("owner", "capDate", "com.arri.camera.serial", "camera:iso"):
+        assert h[key] == extra[key], key
+    assert h["pixelAspectRatio"] == 2.0
+    np.testing.assert_array_equal(np.asarray(h["worldToCamera"]), m)
+    np.testing.assert_array_equal(np.asarray(h["lens:focus"]), [1.5, 2.5])
+    assert h["depthkey:method"] == "superpixel" and h["compression"] == OpenEXR.ZIP_COMPRESSION
