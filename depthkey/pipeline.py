@@ -210,10 +210,13 @@ def process_file(
     *,
     calibration: str | os.PathLike | None = None,
     preview: str | os.PathLike | None = None,
+    frame: int | None = None,
 ) -> dict[str, str]:
     """Read a plate, process it and write the result EXR (plus deep EXR / preview PNG on request).
 
-    Returns a dict of what was written (``{'exr': path, 'deep': path, 'preview': path}``).
+    ``frame`` numbers the results when the plate's header has no frame number (a sequence run
+    passes the frame of the file name). Returns a dict of what was written
+    (``{'exr': path, 'deep': path, 'preview': path}``).
     """
     from ._io import check_distinct
 
@@ -228,6 +231,7 @@ def process_file(
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
     result = process_plate(plate, config)
     rgb, layers = _encoded(plate.rgb, result.layers, config.rgb_encoding)
+    number = plate.frame if plate.frame is not None else frame
     attrs = {
         "depthkey:method": config.method + (" (fast)" if config.fast and config.method == "superpixel" else ""),
         "depthkey:source": os.path.basename(os.fspath(plate_path)),
@@ -241,7 +245,7 @@ def process_file(
         attrs["depthkey:layers"] = ";".join(f"{ly.name}={ly.near:g}..{ly.far:g}" for ly in result.depth_layers)
     written = {
         "exr": write_result(
-            targets["exr"], rgb, layers, frame=plate.frame, timecode=plate.timecode, fps=plate.fps,
+            targets["exr"], rgb, layers, frame=number, timecode=plate.timecode, fps=plate.fps,
             attributes=attrs, origin=plate.origin, display_window=plate.display_window, metadata=plate.metadata,
         )
     }
@@ -250,7 +254,7 @@ def process_file(
 
         deep_attrs = {k: attrs[k] for k in ("depthkey:source", "depthkey:colorEncoding", "chromaticities")}
         written["deep"] = write_deep(targets["deep"], rgb, result.depth, labels=result.labels, alpha=plate.alpha,
-                                     frame=plate.frame, attributes=deep_attrs,
+                                     frame=number, attributes=deep_attrs,
                                      origin=plate.origin, display_window=plate.display_window)
     if preview is not None:
         from .viz import colorize_depth, display_rgb, side_by_side, write_png
@@ -351,7 +355,7 @@ def process_sequence(
     for i, (f, plate, out, prev) in enumerate(plan):
         t0 = time.perf_counter()
         try:
-            written = process_file(plate, out, config, calibration=calibration, preview=prev)
+            written = process_file(plate, out, config, calibration=calibration, preview=prev, frame=f)
         except DepthKeyError as exc:  # the same kind of error, naming the frame
             try:
                 framed = type(exc)(f"frame {f}: {exc}")

@@ -311,6 +311,15 @@ def test_process_a_sequence_frame_by_frame(independent_plate, tmp_path):
     assert sorted(p for p in os.listdir(out) if p.startswith("sub")) == ["sub.1001.exr", "sub.1003.exr"]
     r = run("process", tmp_path / "shot.####.exr", "-o", out / "one.exr", "--frames", "1002")
     assert r.returncode == 0 and abs(_far_depth(out / "one.exr")[0] - 2.2) < 1e-4, r.stderr
+    # plates without a frame number in the header: the results take the file name's
+    rgb, z = step_scene()
+    for f in (7, 8):
+        independent_plate(name=f"bare.{f:04d}.exr", rgb=rgb, z=z)
+    r = run("process", tmp_path / "bare.####.exr", "-o", out / "bare.####.exr")
+    assert r.returncode == 0, r.stderr
+    assert [_far_depth(out / f"bare.{f:04d}.exr")[1] for f in (7, 8)] == [7, 8]
+    r = run("process", tmp_path / "bare.0007.exr", "-o", out / "single.exr")  # one plate: its header only
+    assert r.returncode == 0 and _far_depth(out / "single.exr")[1] is None
 
 
 @pytest.mark.parametrize("args, match", [
