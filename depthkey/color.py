@@ -110,13 +110,39 @@ COLOR_ENCODINGS = MappingProxyType({k: v.description for k, v in _ENCODINGS.item
 LINEAR_ENCODINGS = tuple(k for k, v in _ENCODINGS.items() if v.curve == 0)
 
 
-def chromaticities(encoding: str) -> tuple[float, ...]:
-    """The OpenEXR ``chromaticities`` of an encoding's primaries: ``(Rx, Ry, Gx, Gy, Bx, By, Wx, Wy)``
-    (CIE xy, from colour-science), so that OCIO-aware readers know the gamut of the RGB."""
-    import colour
+#: CIE xy of the primaries and white point, ``(Rx, Ry, Gx, Gy, Bx, By, Wx, Wy)``, of the linear
+#: encodings' gamuts, as published (ITU-R BT.709; SMPTE ST 2065-1 and S-2014-004 for AP0 / AP1 with
+#: the ACES white; ARRI for AWG3 / AWG4 with D65). Tables, not colour-science, so that writing a
+#: result does not import it (0.8 s); the tests compare them with colour-science.
+_CHROMATICITIES = {
+    _WORKING_COLOURSPACE: (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290),
+    "ACEScg": (0.713, 0.293, 0.165, 0.830, 0.128, 0.044, 0.32168, 0.33767),
+    "ACES2065-1": (0.7347, 0.2653, 0.0, 1.0, 0.0001, -0.077, 0.32168, 0.33767),
+    "ARRI Wide Gamut 3": (0.684, 0.313, 0.221, 0.848, 0.0861, -0.102, 0.3127, 0.3290),
+    "ARRI Wide Gamut 4": (0.7347, 0.2653, 0.1424, 0.8576, 0.0991, -0.0308, 0.3127, 0.3290),
+}
 
-    cs = colour.RGB_COLOURSPACES[_lookup(encoding, "encoding").colourspace]
-    return tuple(float(v) for v in np.concatenate([np.ravel(cs.primaries), np.ravel(cs.whitepoint)]))
+
+def chromaticities(encoding: str) -> tuple[float, ...]:
+    """The OpenEXR ``chromaticities`` of a linear encoding's gamut: ``(Rx, Ry, Gx, Gy, Bx, By, Wx, Wy)``
+    (CIE xy), so that OCIO-aware readers know the gamut of the RGB."""
+    spec = _lookup(encoding, "encoding")
+    if spec.curve != _LINEAR:
+        raise ColorEncodingError(f"encoding: chromaticities are for the linear encodings "
+                                 f"({', '.join(LINEAR_ENCODINGS)}), found {encoding!r}")
+    return _CHROMATICITIES[spec.colourspace]
+
+
+def _colour():
+    """colour-science, imported on first use (about 0.8 s) without its warning that matplotlib,
+    which depthkey does not need from it, is missing."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message='.*"Matplotlib" related API features are not available')
+        import colour
+    return colour
+
 
 # --------------------------------------------------------------------------------------------
 # Published transfer-function constants. Each curve gets a float64 vector of 12 parameters:
@@ -351,7 +377,7 @@ def _gamut_matrices(colourspace: str) -> tuple[np.ndarray, np.ndarray] | None:
     """(to working space, from working space) float64 3x3 matrices; None for the identity."""
     if colourspace == _WORKING_COLOURSPACE:
         return None
-    import colour  # deferred: importing colour-science takes ~0.8 s
+    colour = _colour()  # deferred: importing colour-science takes ~0.8 s
 
     to_709 = np.ascontiguousarray(
         colour.matrix_RGB_to_RGB(colourspace, _WORKING_COLOURSPACE), dtype=np.float64)
@@ -367,7 +393,7 @@ def _gamut_matrices(colourspace: str) -> tuple[np.ndarray, np.ndarray] | None:
 @functools.cache
 def _lab_matrix() -> np.ndarray:
     """diag(1 / XYZ_n(D65)) @ RGB_to_XYZ(Rec.709), float64."""
-    import colour  # deferred: importing colour-science takes ~0.8 s
+    colour = _colour()  # deferred: importing colour-science takes ~0.8 s
 
     rgb_to_xyz = colour.RGB_COLOURSPACES[_WORKING_COLOURSPACE].matrix_RGB_to_XYZ
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]

@@ -402,3 +402,34 @@ def test_lab_vectorised_kernel_matches_reference_kernel():
     assert np.array_equal(np.isneginf(out), np.isneginf(ref))
     fin = np.isfinite(ref)
     assert np.all(np.abs(out[fin] - ref[fin]) <= 1e-6 * np.maximum(1.0, np.abs(ref[fin])))
+
+
+@pytest.mark.parametrize("encoding", color.LINEAR_ENCODINGS)
+def test_chromaticities_table_matches_colour_science(encoding):
+    cs = colour.RGB_COLOURSPACES[color._ENCODINGS[encoding].colourspace]
+    want = np.concatenate([np.ravel(cs.primaries), np.ravel(cs.whitepoint)])
+    np.testing.assert_allclose(color.chromaticities(encoding), want, atol=5e-5)
+
+
+def test_chromaticities_only_for_linear_encodings():
+    assert color.LINEAR_ENCODINGS == ("linear-rec709", "linear-awg3", "linear-awg4", "linear-acescg", "linear-aces2065-1")
+    with pytest.raises(ColorEncodingError, match="chromaticities are for the linear encodings"):
+        color.chromaticities("arri-logc3")
+
+
+def test_processing_a_rec709_plate_does_not_import_colour_science(tmp_path):
+    """colour-science costs about 0.8 s to import (and warns without matplotlib): a default run
+    never needs it."""
+    import subprocess
+    import sys
+
+    from depthkey import write_plate
+
+    rgb = np.full((36, 64, 3), 0.2, np.float32)
+    write_plate(tmp_path / "p.exr", rgb, np.full((9, 16), 2.0, np.float32))
+    code = ("import sys, depthkey; depthkey.process_file(sys.argv[1], sys.argv[2], depthkey.ProcessConfig(deep=True)); "
+            "print('colour' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "p.exr"), str(tmp_path / "r.exr")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False" and "ColourUsageWarning" not in r.stderr
