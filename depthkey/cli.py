@@ -19,13 +19,33 @@ EXIT_USAGE = 2
 EXIT_INTERNAL = 70
 
 
+def _ranges(frames: list[int]) -> str:
+    """[1001, 1002, 1003, 1007] -> '1001-1003, 1007'."""
+    out, start = [], frames[0]
+    for a, b in zip(frames, frames[1:] + [None]):
+        if b != a + 1:
+            out.append(f"{start}-{a}" if a != start else f"{a}")
+            start = b
+    return ", ".join(out)
+
+
 def _cmd_info(args) -> int:
+    from . import frames as fr
     from .plate import read_plate
 
-    plate = read_plate(args.plate, calibration=args.calibration)
+    path = args.plate
+    if fr.has_token(path):  # a sequence: what is on disk, its gaps, then its first frame
+        found = fr.sequence_frames(path)
+        if not found:
+            raise DepthKeyError(f"{path}: no frame of the sequence found")
+        missing = sorted(set(range(found[0], found[-1] + 1)) - set(found))
+        print(f"sequence:     {os.path.abspath(path)}: {len(found)} frame{'s' if len(found) != 1 else ''}, "
+              f"{found[0]}-{found[-1]}" + (f", missing {_ranges(missing)}" if missing else ", no gaps"))
+        path = fr.expand(path, found[0])
+    plate = read_plate(path, calibration=args.calibration)
     (W, H), (w, h) = plate.rgb_size, plate.tof_size
     valid = plate.valid
-    print(f"plate:        {os.path.abspath(args.plate)}")
+    print(f"plate:        {os.path.abspath(path)}")
     print(f"layout:       {plate.layout}")
     print(f"rgb raster:   {W}x{H}" + (" + alpha" if plate.alpha is not None else ""))
     if plate.origin != (0, 0) or plate.display_window is not None:
@@ -135,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="describe a plate: parts, rasters, calibration, encoding",
                        description="Print what a plate holds: parts, rasters, calibration and colour encoding.")
-    p.add_argument("plate", help="plate EXR (plate format v1, or Nuke/Blender multilayer with depth)")
+    p.add_argument("plate", help="plate EXR (plate format v1, or Nuke/Blender multilayer with depth), or a sequence "
+                                 "shot.####.exr: its frames on disk and gaps, then its first frame")
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")
     p.set_defaults(func=_cmd_info)
 
@@ -202,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("depthkey: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (depthkey info ... | head): stop quietly, as cat does
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the flush at exit does not raise again
+        return 141
     except Exception as exc:  # noqa: BLE001 - the CLI must never show a traceback by default
         if args.debug:
             traceback.print_exc()

@@ -494,3 +494,29 @@ def test_results_keep_the_plates_metadata(independent_plate, tmp_path):
     np.testing.assert_array_equal(np.asarray(h["worldToCamera"]), m)
     np.testing.assert_array_equal(np.asarray(h["lens:focus"]), [1.5, 2.5])
     assert h["depthkey:method"] == "superpixel" and h["compression"] == OpenEXR.ZIP_COMPRESSION
+
+
+def test_info_on_a_sequence_reports_its_frames_and_gaps(independent_plate, tmp_path):
+    _sequence(independent_plate, frames=(1001, 1002, 1003, 1007, 1010, 1011))
+    r = run("info", tmp_path / "shot.####.exr")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0] == f"sequence:     {tmp_path / 'shot.####.exr'}: 6 frames, 1001-1011, missing 1004-1006, 1008-1009"
+    assert lines[1] == f"plate:        {tmp_path / 'shot.1001.exr'}" and "frame:        1001" in lines
+    r = run("info", tmp_path / "shot.%04d.exr")
+    assert r.returncode == 0 and r.stdout.splitlines()[0].endswith("6 frames, 1001-1011, missing 1004-1006, 1008-1009")
+    r = run("info", tmp_path / "none.####.exr")
+    assert r.returncode == 1 and "none.####.exr: no frame of the sequence found" in r.stderr
+
+
+def test_a_closed_pipe_ends_the_output_quietly(independent_plate):
+    """depthkey info ... | head: the reader has gone; no 'internal error', no traceback."""
+    path = independent_plate()
+    rfd, wfd = os.pipe()
+    os.close(rfd)  # every write to the pipe now fails with EPIPE
+    try:
+        r = subprocess.run([sys.executable, "-m", "depthkey", "info", str(path)], stdout=wfd, stderr=subprocess.PIPE,
+                           text=True)
+    finally:
+        os.close(wfd)
+    assert r.returncode == 141 and r.stderr == "", r.stderr
