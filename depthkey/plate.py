@@ -684,9 +684,10 @@ def write_result(
             spec.attribute(key, value)
         elif isinstance(value, (int, np.integer)):
             spec.attribute(key, int(value))
-        elif isinstance(value, float):
-            spec.attribute(key, oiio.TypeFloat, value)
-        elif isinstance(value, (tuple, list)) and value and all(isinstance(v, (int, float)) for v in value):
+        elif isinstance(value, (float, np.floating)):
+            spec.attribute(key, oiio.TypeFloat, float(value))
+        elif isinstance(value, (tuple, list, np.ndarray)) and len(value) and all(
+                isinstance(v, (int, float, np.integer, np.floating)) for v in value):
             # float[n]; "chromaticities" float[8] becomes the standard EXR attribute
             spec.attribute(key, oiio.TypeDesc(f"float[{len(value)}]"), tuple(float(v) for v in value))
         else:

@@ -242,10 +242,13 @@ def test_write_result_attributes_of_every_kind_or_a_clear_error(tmp_path):
 
     rgb, _ = step_scene()
     z = {"depth.Z": np.ones(rgb.shape[:2], np.float32)}
-    path = write_result(tmp_path / "r.exr", rgb, z, attributes={"a:s": "x", "a:i": 3, "a:f": 0.5, "a:v": (1, 2.5)})
+    path = write_result(tmp_path / "r.exr", rgb, z, attributes={"a:s": "x", "a:i": 3, "a:f": 0.5, "a:v": (1, 2.5),
+                                                               "a:f32": np.float32(0.25), "a:i64": np.int64(7),
+                                                               "a:arr": np.array([1.5, 2.0], np.float32)})
     spec = oiio.ImageInput.open(path).spec()
     assert (spec.getattribute("a:s"), spec.getattribute("a:i"), spec.getattribute("a:f")) == ("x", 3, 0.5)
-    assert tuple(spec.getattribute("a:v")) == (1.0, 2.5)
+    assert tuple(spec.getattribute("a:v")) == (1.0, 2.5) and tuple(spec.getattribute("a:arr")) == (1.5, 2.0)
+    assert (spec.getattribute("a:f32"), spec.getattribute("a:i64")) == (0.25, 7)
     for bad in ({"a:d": {"k": 1}}, {"a:n": None}, {"a:e": ()}, {"a:m": ("x", 1)}):
         with pytest.raises(ParameterError, match="must be a str, int, float or a sequence of numbers"):
             write_result(tmp_path / "bad.exr", rgb, z, attributes=bad)  # was silently dropped
