@@ -160,7 +160,7 @@ def run(args) -> int:
     for f, plate, _ in plan:  # every plate of the range, before the first render
         if not os.path.isfile(plate):
             raise RenderError(f"{plate}: plate for frame {f} not found")
-    _check_targets(dk, plan, args)
+    _check_targets(bpy, dk, plan, args)
     work = os.path.abspath(args.work_dir or os.path.join(os.path.dirname(out_pattern), "depthkey"))
     os.makedirs(work, exist_ok=True)
     os.makedirs(os.path.dirname(out_pattern), exist_ok=True)
@@ -192,16 +192,12 @@ def _target(scene, out_pattern: str, f: int | None) -> str:
     return scene.render.frame_path(frame=f if f is not None else scene.frame_current)
 
 
-def _check_targets(dk, plan, args) -> None:
+def _check_targets(bpy, dk, plan, args) -> None:
     """No frame's render may overwrite a file of the plate sequence (in the range or not), the scene,
     the calibration or another frame's render; checked before any work."""
-    import bpy
-    import importlib
-
-    io = importlib.import_module(dk.__name__ + "._io")
     inputs = [("plate", path) for path in frames.sequence_files(args.plate)]  # the whole sequence, not only the range
     inputs += [("scene", bpy.data.filepath or None), ("calibration", args.calibration)]
-    io.check_distinct([(f"render of frame {f}", target) for f, _, target in plan], inputs)
+    dk._io.check_distinct([(f"render of frame {f}", target) for f, _, target in plan], inputs)
 
 
 def _render_to(bpy, scene, target: str, out_pattern: str, f: int | None) -> None:

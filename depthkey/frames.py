@@ -109,7 +109,7 @@ def sequence_files(pattern: str) -> list[str]:
 
 def sequence_frames(pattern: str) -> list[int]:
     """The frame numbers of ``pattern`` (``shot.####.exr``) found on disk, sorted."""
-    return sorted({f for f, _ in _on_disk(pattern)}) if has_token(pattern) else []
+    return [f for f, _ in _on_disk(pattern)] if has_token(pattern) else []  # one name per frame: unique
 
 
 def result_path(plate: str, out_dir: str, frame: int | None) -> str:

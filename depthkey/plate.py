@@ -555,6 +555,7 @@ def write_plate(
     from .color import COLOR_ENCODINGS
     from .errors import ColorEncodingError
 
+    check_extension(path, (".exr",), "OpenEXR output")  # before any work
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ParameterError(f"rgb must be an (H, W, 3) array, found shape {rgb.shape}")
@@ -604,7 +605,6 @@ def write_plate(
             gt[..., i] = np.where(np.isfinite(a), a, 0) if names[i] == "Z" else a
         pixels.append(gt)
 
-    check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
         _write_parts(tmp, specs, pixels, path)
     return os.path.abspath(os.fspath(path))
@@ -654,6 +654,7 @@ def write_result(
     """
     import OpenImageIO as oiio
 
+    check_extension(path, (".exr",), "OpenEXR output")  # before any work
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ParameterError(f"rgb must be an (H, W, 3) array, found shape {rgb.shape}")
@@ -694,7 +695,6 @@ def write_result(
             raise ParameterError(f"attribute {key!r} must be a str, int, float or a sequence of numbers, "
                                  f"found {type(value).__name__}")
     px = np.stack([np.asarray(a, dtype=np.float32) for a in arrays], axis=-1)
-    check_extension(path, (".exr",), "OpenEXR output")
     with atomic_output(path) as tmp:
         _write_parts(tmp, [spec], [px], path)
     return os.path.abspath(os.fspath(path))
