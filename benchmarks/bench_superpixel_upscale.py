@@ -8,7 +8,8 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
       ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
-      ``ambiguous="split"``) and ``preview`` (``preview=True``);
+      ``ambiguous="split"``) and ``preview`` (``preview=True``); every superpixel row gets the
+      ToF's confidence, as the pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
@@ -116,7 +117,7 @@ def resimulate(scenes, seeds):
                 f = s.rgb.shape[1] // s.grid.shape[1]
                 H, W = s.gt.shape
                 cap = simulate_tof(s.gt, s.rgb, tof_size=(W // f, H // f), seed=seed)
-            out.append(bench.Scene(f"{s.name}-s{seed}", s.rgb, cap.depth, s.gt, s.mask).finish())
+            out.append(bench.Scene(f"{s.name}-s{seed}", s.rgb, cap.depth, s.gt, s.mask, confidence=cap.confidence).finish())
     return out
 
 
@@ -128,7 +129,9 @@ def evaluate(scenes, methods, variants):
         rows[name] = {}
         for s in scenes:
             t0 = time.perf_counter()
-            d = upscale(s.rgb, s.grid, method=method, **kw)
+            # the ToF's confidence goes to the superpixel upscaler, as the pipeline gives it a plate's
+            extra = {"confidence": s.confidence} if method == "superpixel" else {}
+            d = upscale(s.rgb, s.grid, method=method, **kw, **extra)
             dt = time.perf_counter() - t0
             r = bench._evaluate(s, d, name, dt)
             rows[name][s.name] = (r.nadec, r.rmse, r.rmse_smooth, r.flying, dt, r.orphan, key_error(s, d))
@@ -196,7 +199,7 @@ def floors(scenes, rmse_smooth_by_scene):
         fly = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         fly_gt = flying_pixel_rate(s.gt, s.gt, edge_width=f, noise=0.05, noise_relative=0.0)
         orphan = flying_pixel_rate(noisy, s.gt, edge_width=f, noise=0.05, rule="orphan")
-        depth, labels = upscale(s.rgb, s.grid, method="superpixel", return_labels=True)
+        depth, labels = upscale(s.rgb, s.grid, method="superpixel", return_labels=True, confidence=s.confidence)
         out[s.name] = (bench.scene_nadec(s, gt), fly_gt, fly, orphan, bench.scene_nadec(s, oracle(s, labels)),
                        failure_sites(s, depth))
     return out
@@ -283,15 +286,15 @@ def timed(fn):
     return time.perf_counter() - t0
 
 
-def speed(rgb, grid, repeat):
+def speed(rgb, grid, conf, repeat):
     from depthkey.superpixels import segment
     from depthkey.upscale.superpixel import fast_lab
 
     n = grid.size
     cases = {
         "reference (skimage SLIC + numpy mode)": lambda: paper_reference(rgb, grid, n),
-        "ours, full (default)": lambda: upscale(rgb, grid, method="superpixel"),
-        "ours, preview (preview=True)": lambda: upscale(rgb, grid, method="superpixel", preview=True),
+        "ours, full (default)": lambda: upscale(rgb, grid, method="superpixel", confidence=conf),
+        "ours, preview (preview=True)": lambda: upscale(rgb, grid, method="superpixel", preview=True, confidence=conf),
         "ours, paper estimator (**PAPER, our SLIC)": lambda: upscale(rgb, grid, method="superpixel", **PAPER),
     }
     _, lab = fast_lab(rgb)
@@ -301,7 +304,8 @@ def speed(rgb, grid, repeat):
         "L*a*b* (fast_lab, full res)": lambda: fast_lab(rgb),
         f"SLIC full res, {ITERATIONS['slic']} iterations (lab given)": lambda: segment(
             rgb, n_segments=n, lab=lab, max_num_iter=ITERATIONS["slic"]),
-        "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels),
+        "per-superpixel code (labels given)": lambda: upscale(rgb, grid, method="superpixel", labels=labels,
+                                                              confidence=conf),
         f"L*a*b* 1/{PREVIEW['scale']} res (preview)": lambda: fast_lab(rgb, scale=PREVIEW["scale"]),
         f"SLIC 1/{PREVIEW['scale']} res, {PREVIEW['iterations']} iteration(s)"
         + ("" if PREVIEW["connected"] else ", no connectivity step") + " (preview, lab given)":
@@ -339,7 +343,8 @@ def rss():
 
 rgb = np.load({rgb!r})
 grid = np.load({grid!r})
-upscale(rgb, grid, method="superpixel", **{kw})  # compile / load kernels, first-touch pools
+conf = np.load({conf!r})
+upscale(rgb, grid, method="superpixel", confidence=conf, **{kw})  # compile / load kernels, first-touch pools
 before = rss()
 peak = [before]
 done = []
@@ -349,7 +354,7 @@ def poll():
         time.sleep(0.0005)
 t = threading.Thread(target=poll)
 t.start()
-d = upscale(rgb, grid, method="superpixel", **{kw})
+d = upscale(rgb, grid, method="superpixel", confidence=conf, **{kw})
 done.append(1)
 t.join()
 peak[0] = max(peak[0], rss())
@@ -357,16 +362,17 @@ print(before, peak[0])
 """
 
 
-def memory(rgb, grid, kw):
+def memory(rgb, grid, conf, kw):
     """Resident memory (MB) of a fresh process holding the frame: before an upscale, and the peak
     during it (``/proc/self/status`` polled every 0.5 ms by a thread)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        fr, fg = os.path.join(tmp, "rgb.npy"), os.path.join(tmp, "grid.npy")
+        fr, fg, fc = (os.path.join(tmp, f"{n}.npy") for n in ("rgb", "grid", "conf"))
         np.save(fr, rgb)
         np.save(fg, grid)
-        code = MEMORY_CHILD.format(repo=str(REPO), rgb=fr, grid=fg, kw=repr(kw))
+        np.save(fc, conf)
+        code = MEMORY_CHILD.format(repo=str(REPO), rgb=fr, grid=fg, conf=fc, kw=repr(kw))
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     before, after = (float(v) for v in out.stdout.split())
     return before, after
@@ -434,11 +440,11 @@ def speed_only(args, t_start) -> int:
 
     sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
     log("speed")
-    times = speed(sample.rgb, sample.grid, args.repeat)
+    times = speed(sample.rgb, sample.grid, sample.confidence, args.repeat)
     ref_key = "reference (skimage SLIC + numpy mode)"
     log("memory")
-    mem_full = memory(sample.rgb, sample.grid, {})
-    mem_prev = memory(sample.rgb, sample.grid, {"preview": True})
+    mem_full = memory(sample.rgb, sample.grid, sample.confidence, {})
+    mem_prev = memory(sample.rgb, sample.grid, sample.confidence, {"preview": True})
     ref_t = min(times[ref_key])
     full_t = min(times["ours, full (default)"])
     prev_t = min(times["ours, preview (preview=True)"])
@@ -514,11 +520,11 @@ def main(argv=None) -> int:
     from depthkey.bench import load_sample
 
     sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
-    times = speed(sample.rgb, sample.grid, args.repeat)
+    times = speed(sample.rgb, sample.grid, sample.confidence, args.repeat)
     ref_key = "reference (skimage SLIC + numpy mode)"
     log("memory")
-    mem_full = memory(sample.rgb, sample.grid, {})
-    mem_prev = memory(sample.rgb, sample.grid, {"preview": True})
+    mem_full = memory(sample.rgb, sample.grid, sample.confidence, {})
+    mem_prev = memory(sample.rgb, sample.grid, sample.confidence, {"preview": True})
 
     # ---- bars
     bic = mean_of(rows, "bicubic", names, 0)
@@ -609,7 +615,9 @@ def main(argv=None) -> int:
         "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
         "pixel-level edge refinement (`refine_edges=2`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
-        "more, so not at this count), and `default+split` adds the split. key err % = pixels of the sample plate whose "
+        "more, so not at this count), and `default+split` adds the split. Every superpixel row but `paper` gets the "
+        "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
+        "a plate's: samples below 0.5 between two surfaces are flying. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
         "from the ground truth's.",
         "",

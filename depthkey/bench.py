@@ -59,15 +59,20 @@ SUPERPIXEL_SETTINGS = {
 }
 
 
-def run_method(name: str, rgb: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Upscale with a method of ``UPSCALE_METHODS`` or a setting of :data:`SUPERPIXEL_SETTINGS`."""
+def run_method(name: str, rgb: np.ndarray, grid: np.ndarray, confidence: np.ndarray | None = None) -> np.ndarray:
+    """Upscale with a method of ``UPSCALE_METHODS`` or a setting of :data:`SUPERPIXEL_SETTINGS`.
+
+    ``confidence`` (the ToF's, on the grid) goes to the superpixel upscaler, as the pipeline gives
+    it a plate's; the other methods have no use for it."""
     from .upscale import upscale
     from .upscale.superpixel import PAPER
 
     if name == "superpixel-paper":
         return upscale(rgb, grid, method="superpixel", **PAPER)
     if name == "superpixel-fast":
-        return upscale(rgb, grid, method="superpixel", preview=True)
+        return upscale(rgb, grid, method="superpixel", preview=True, confidence=confidence)
+    if name == "superpixel":
+        return upscale(rgb, grid, method="superpixel", confidence=confidence)
     return upscale(rgb, grid, method=name)
 
 
@@ -86,6 +91,7 @@ class Scene:
     base: np.ndarray = field(default=None)  # (H, W) bicubic base
     smooth: np.ndarray = field(default=None)  # (H, W) bool, away from GT edges
     patches: list = field(default_factory=list)  # NADEC test patches (y0, y1, x0, x1)
+    confidence: np.ndarray = field(default=None)  # (h, w) the ToF's confidence on the grid, or None
 
     def finish(self) -> "Scene":
         from scipy import ndimage
@@ -183,7 +189,7 @@ def load_middlebury(data_dir: str, scene: str, *, factors=(8, 16), noisy=True, s
     scenes = []
     for f in factors:
         cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), seed=seed)
-        scenes.append(Scene(f"{short}-sim-x{f}", rgb, cap.depth, gt, mask).finish())
+        scenes.append(Scene(f"{short}-sim-x{f}", rgb, cap.depth, gt, mask, confidence=cap.confidence).finish())
     if noisy:
         for f in factors:
             k = int(round(np.log2(f)))
@@ -208,12 +214,12 @@ def load_sample(path: str) -> Scene:
     plate = read_plate(path)
     if "Z" not in plate.ground_truth:
         raise ParameterError(f"{path}: sample plate has no ground-truth part")
-    reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=None)
+    reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=None, confidence=plate.confidence)
     gt = np.where(plate.ground_truth["Z"] > 0, plate.ground_truth["Z"], np.nan).astype(np.float32)
     mask = plate.ground_truth.get("mask.actor")
     mask = (mask > 0.5) if mask is not None else _nearest_segment_mask(gt)
     name = os.path.basename(path).split(".")[0]
-    return Scene(f"sample-{name}", plate.rgb, reg.grid, gt, mask).finish()
+    return Scene(f"sample-{name}", plate.rgb, reg.grid, gt, mask, confidence=reg.confidence).finish()
 
 
 def load_scenes(*, data_dir: str | None, samples_dir: str | None, quick: bool = False) -> list[Scene]:
@@ -290,15 +296,16 @@ def time_1080p(methods: list[str], *, repeat: int = 1) -> dict[str, float]:
     gt = np.where(fg, 1.8, 3.5).astype(np.float32)
     from .sim import simulate_tof
 
-    grid = simulate_tof(gt, rgb, tof_size=(160, 90)).depth
-    small_rgb, small = rgb[:108, :192], grid[:9, :16]
+    cap = simulate_tof(gt, rgb, tof_size=(160, 90))
+    grid, conf = cap.depth, cap.confidence
+    small_rgb, small, small_conf = rgb[:108, :192], grid[:9, :16], conf[:9, :16]
     times = {}
     for m in methods:
-        run_method(m, small_rgb, small)  # warm-up: numba compilation ...
-        run_method(m, rgb, grid)  # ... and the kernels only a full frame reaches
+        run_method(m, small_rgb, small, small_conf)  # warm-up: numba compilation ...
+        run_method(m, rgb, grid, conf)  # ... and the kernels only a full frame reaches
         best = np.inf
         for _ in range(repeat):
-            _, dt = _timed(run_method, m, rgb, grid)
+            _, dt = _timed(run_method, m, rgb, grid, conf)
             best = min(best, dt)
         times[m] = best
         _progress(f"  1080p {m:8s} {best:7.3f} s")
@@ -312,7 +319,7 @@ def run_upscaling_bench(scenes: list[Scene], methods: list[str]) -> list[Row]:
     for scene in scenes:
         for m in methods:
             k += 1
-            depth, dt = _timed(run_method, m, scene.rgb, scene.grid)
+            depth, dt = _timed(run_method, m, scene.rgb, scene.grid, scene.confidence)
             row = _evaluate(scene, depth, m, dt)
             rows.append(row)
             _progress(f"[{k:3d}/{total}] {scene.name:22s} {m:10s} NADEC {100 * row.nadec:6.2f} %  RMSE {100 * row.rmse:6.2f} cm  {dt:6.2f} s")
@@ -477,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     # Figure 10 on the first scene with flying pixels
     fig_scene = scenes[0]
-    depths = {m: run_method(m, fig_scene.rgb, fig_scene.grid) for m in methods}
+    depths = {m: run_method(m, fig_scene.rgb, fig_scene.grid, fig_scene.confidence) for m in methods}
     crop_figure(os.path.join(args.out, "crops.png"), fig_scene, depths)
     if not args.no_sweep and "superpixel" in methods:
         _write_sweep(scenes, args.out, t_start)

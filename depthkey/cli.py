@@ -85,7 +85,8 @@ def _cmd_process(args) -> int:
         near, far = args.key
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
                            antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
-                           segmentation=args.segmentation, n_segments=args.superpixels, rgb_encoding=args.rgb_encoding)
+                           segmentation=args.segmentation, n_segments=args.superpixels, rgb_encoding=args.rgb_encoding,
+                           min_confidence=args.min_confidence)
     if has_token(args.plate):
         def progress(frame, i, count, written, seconds):
             paths = ", ".join(f"{kind} {path}" for kind, path in written.items())
@@ -134,6 +135,16 @@ def _metres(text: str) -> float:
     return value
 
 
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, found {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, found {text}")
+    return value
+
+
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -176,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--segmentation", default="slic", metavar="ENGINE",
                    help="superpixel engine: slic (default), seeds, ers or crs")
     p.add_argument("--superpixels", type=_count, metavar="N", help="superpixels per frame (default: one per ToF sample)")
+    p.add_argument("--min-confidence", type=_share, default=0.5, metavar="C",
+                   help="superpixel upscaler: ToF samples of the plate's confidence channel below C that lie between "
+                        "two surfaces are flying pixels and never vote (default 0.5; 0 ignores the channel)")
     p.add_argument("--near", type=_metres, metavar="M", help="near end of the key in metres")
     p.add_argument("--far", type=_metres, metavar="M", help="far end of the key in metres")
     p.add_argument("--softness", type=_metres, default=0.0, metavar="M", help="key falloff in metres (default 0: hard)")

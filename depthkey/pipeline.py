@@ -29,6 +29,8 @@ class ProcessConfig:
     method : str
         Upscaling method (any name of ``depthkey.upscale.UPSCALE_METHODS``); default
         ``"superpixel"``, the maximum-likelihood superpixel upscaler (Hach et al. 2016, extended).
+        A plate's ToF ``confidence`` channel, when it has one, is registered with the depth and
+        given to it (see ``min_confidence``).
     fast : bool
         The superpixel upscaler's preview setting (``preview=True``: half-resolution
         segmentation, about 3x faster, for on-set previews). Ignored by the other methods.
@@ -53,6 +55,11 @@ class ProcessConfig:
         samples): one of ``depthkey.color.LINEAR_ENCODINGS``, default ``linear-rec709`` (the working
         space, what Blender's compositor expects); e.g. ``linear-acescg`` for an ACES pipeline. The
         results name it in ``depthkey:colorEncoding`` and in the standard ``chromaticities``.
+    min_confidence : float
+        Superpixel upscaler, plates with a ToF ``confidence`` channel: samples below this (0..1,
+        default 0.5) that lie between two surfaces are flying pixels and never vote, even where
+        the geometry alone would take them for a slope (an edge blurred over two samples). 0
+        ignores the channel.
     method_params : dict
         Extra keyword arguments for the upscaler.
     """
@@ -69,6 +76,7 @@ class ProcessConfig:
     layers: int | tuple | list | None = None
     deep: bool = False
     rgb_encoding: str = "linear-rec709"
+    min_confidence: float = 0.5
     method_params: dict = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -79,6 +87,9 @@ class ProcessConfig:
         if self.n_segments is not None and (isinstance(self.n_segments, bool) or not isinstance(self.n_segments, int)
                                             or self.n_segments < 1):
             raise ParameterError(f"n_segments must be a positive whole number, found {self.n_segments!r}")
+        if (isinstance(self.min_confidence, bool) or not isinstance(self.min_confidence, (int, float))
+                or not 0.0 <= self.min_confidence <= 1.0):
+            raise ParameterError(f"min_confidence: expected a number from 0 to 1, found {self.min_confidence!r}")
         if isinstance(self.layers, int) and self.layers < 2:
             raise ParameterError(f"layers must be at least 2, found {self.layers}")
         from .color import LINEAR_ENCODINGS
@@ -112,15 +123,19 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
     # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
     # pre-image in the ToF raster; everything else works on the registered aligned grid
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
-    reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None)
+    superpixel = config.method == "superpixel"
+    reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None,
+                         confidence=plate.confidence if superpixel else None)
     labels = confidence = None
     if naive:
         depth = reg.base
     else:
         from .upscale import upscale
 
-        if config.method == "superpixel":
-            params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast))
+        if superpixel:
+            # the sensor's confidence (phasor coherence) flags mixed samples between two surfaces
+            params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast),
+                          confidence=reg.confidence, min_confidence=float(config.min_confidence))
             params.update(config.method_params)
             depth, labels, confidence = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True,
                                                 return_confidence=True, **params)

@@ -49,6 +49,9 @@ class Registration:
     base : (H, W) float32 or None
         The dense naive base at the RGB raster (NaN where no valid sample reaches).
     rgb_size : (W, H)
+    confidence : (h, w) float32 or None
+        The ToF confidence on the aligned grid, taken from the same sample as ``grid`` (only when
+        :func:`register_depth` was given one).
     """
 
     points: np.ndarray
@@ -57,6 +60,7 @@ class Registration:
     grid: np.ndarray
     base: np.ndarray | None
     rgb_size: tuple[int, int]
+    confidence: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------- lens model
@@ -268,6 +272,7 @@ def register_depth(
     *,
     base: str | None = "bicubic",
     occlusion_tolerance: float = 0.02,
+    confidence: np.ndarray | None = None,
 ) -> Registration:
     """Register ToF depth to the RGB raster.
 
@@ -283,6 +288,10 @@ def register_depth(
     occlusion_tolerance : float
         Two-lens rigs: a sample is occluded when a nearer footprint covers it by more than
         this fraction of its depth.
+    confidence : (h, w) float array, optional
+        The ToF confidence (the plate's ``confidence``), same shape as ``depth``: registered with
+        it, each grid cell taking the confidence of the sample whose depth it took
+        (``Registration.confidence``).
 
     Returns
     -------
@@ -291,11 +300,17 @@ def register_depth(
     Raises
     ------
     ParameterError
-        On a depth that is not 2-D, an RGB raster smaller than the ToF raster, an unknown base.
+        On a depth that is not 2-D, an RGB raster smaller than the ToF raster, an unknown base, a
+        confidence of another shape.
     """
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise ParameterError(f"depth must be a 2-D (h, w) array, found shape {depth.shape}")
+    if confidence is not None:
+        confidence = np.asarray(confidence)
+        if confidence.shape != depth.shape:
+            raise ParameterError(f"confidence: expected shape {depth.shape} (same as depth), found {confidence.shape}")
+        confidence = np.nan_to_num(confidence.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
     try:
         W, H = (int(v) for v in rgb_size)
     except (TypeError, ValueError):
@@ -329,17 +344,23 @@ def register_depth(
         half_h = 0.5 * ratio * calib.rgb_intrinsics[1, 1] / calib.tof_intrinsics[1, 1]
         keep = _zbuffer_keep(x, y, zr.astype(np.float32), valid, half_w, half_h, W, H, occlusion_tolerance)
         grid = _gather_grid(x, y, zr.astype(np.float32), keep, w, h, sx, sy)
+        if confidence is not None:
+            confidence = _gather_grid(x, y, confidence.ravel(), keep, w, h, sx, sy)
         dense = upscale_grid(grid, (W, H), base) if base else None
         valid = keep
     else:
         if calib.model == "coaxial" and abs(sx - sy) < 1e-9 * sx:
             grid = z.copy()
+            if confidence is not None:
+                confidence = confidence.copy()
         else:
             # aligned grid: sample the ToF raster at each grid cell's pre-image (nearest keeps values measured)
             gx = (np.arange(w) + 0.5) * sx
             gy = (np.arange(h) + 0.5) * sy
             mapx, mapy = _rgb_to_tof_maps(calib, (w, h), (W, H), gx, gy)
             grid = _remap(z, mapx, mapy, "nearest")
+            if confidence is not None:
+                confidence = _remap(confidence, mapx, mapy, "nearest")
         if base:
             if calib.model == "coaxial":
                 dense = upscale_grid(z, (W, H), base)
@@ -357,6 +378,7 @@ def register_depth(
         grid=grid.astype(np.float32),
         base=dense,
         rgb_size=(W, H),
+        confidence=None if confidence is None else np.where(np.isfinite(grid), confidence, 0.0).astype(np.float32),
     )
 
 

@@ -89,6 +89,8 @@ def test_process_other_method_and_fast(independent_plate, tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (["--superpixels", "0"], "--superpixels: expected at least 1, found 0"),
     (["--segmentation", "watershed"], "segmentation: expected one of 'slic', 'seeds', 'ers', 'crs', found 'watershed'"),
+    (["--min-confidence", "1.5"], "--min-confidence: expected a number from 0 to 1, found 1.5"),
+    (["--min-confidence", "most"], "--min-confidence: expected a number from 0 to 1, found 'most'"),
 ])
 def test_process_bad_superpixel_options(independent_plate, tmp_path, args, needle):
     out = tmp_path / "o.exr"
@@ -520,3 +522,14 @@ def test_a_closed_pipe_ends_the_output_quietly(independent_plate):
     finally:
         os.close(wfd)
     assert r.returncode == 141 and r.stderr == "", r.stderr
+
+
+def test_process_min_confidence_reaches_the_upscaler(tmp_path):
+    from test_pipeline import _blurred_edge_plate, _depth, _in_between
+
+    plate = _blurred_edge_plate(tmp_path / "p.exr", with_confidence=True)
+    for name, extra in (("on.exr", []), ("off.exr", ["--min-confidence", "0"])):
+        r = run("process", plate, "-o", tmp_path / name, "--superpixels", "144", *extra)
+        assert r.returncode == 0, r.stderr
+    assert not _in_between(_depth(tmp_path / "on.exr")).any()  # default 0.5: the mixed samples never vote
+    assert _in_between(_depth(tmp_path / "off.exr")).sum() > 500  # 0: the channel ignored, the ramp stays

@@ -165,3 +165,35 @@ def test_bad_input():
         register_depth(z, Calibration(), (192, 108), base="lanczos")
     with pytest.raises(ParameterError, match="no valid sample"):
         register_depth(np.zeros_like(z), Calibration(), (192, 108))
+
+
+@pytest.mark.parametrize("rig", ["coaxial", "homography", "two-lens"])
+def test_confidence_is_registered_with_its_sample(rig):
+    # every sample's depth is distinct and its confidence a function of it: each grid cell must
+    # carry the confidence of the very sample whose depth it took
+    rng = np.random.default_rng(5)
+    z = rng.uniform(2.0, 2.2, (90, 160)).astype(np.float32)
+    z[40, 70] = np.nan  # no measurement: confidence 0 on the grid
+    conf = (z - 2.0) / 0.2
+    if rig == "coaxial":
+        cal = Calibration()
+    elif rig == "homography":
+        hm = np.array([[11.8, 0.15, 4.0], [-0.1, 12.1, -3.0], [1e-5, 0, 1]])
+        kt = np.array([[150.0, 0, 80.0], [0, 150.0, 45.0], [0, 0, 1]])
+        cal = _calib(homography=hm, tofIntrinsics=kt, tofDistortion=np.array([-0.08, 0.01, 0.0005, -0.0004, 0.0]))
+    else:
+        kt, kr, t = _two_lens()
+        cal = _calib(tofIntrinsics=kt, rgbIntrinsics=kr, rgbFromTof=t)  # pure x shift: Z unchanged
+    reg = register_depth(z, cal, (1920, 1080), base=None, confidence=conf)
+    assert reg.confidence.shape == reg.grid.shape and reg.confidence.dtype == np.float32
+    ok = np.isfinite(reg.grid)
+    assert ok.mean() > 0.8
+    np.testing.assert_allclose(reg.confidence[ok], (reg.grid[ok] - 2.0) / 0.2, atol=1e-5)
+    assert (reg.confidence[~ok] == 0).all()
+    assert register_depth(z, cal, (1920, 1080), base=None).confidence is None
+
+
+def test_confidence_of_another_shape_is_refused():
+    z = np.ones((9, 16), np.float32)
+    with pytest.raises(ParameterError, match=r"confidence: expected shape \(9, 16\)"):
+        register_depth(z, Calibration(), (192, 108), confidence=np.ones((16, 9)))
