@@ -1,7 +1,7 @@
 """The add-on's one door to the depthkey core (bundled as a wheel; a source checkout works too).
 
-Until the core has a reader for result EXRs, the two small helpers at the end read a result's
-channel list and one pixel with OpenImageIO, the core's own EXR library.
+Until the core has a reader for result EXRs, the small helpers at the end read a result's
+channel list, its size and one pixel with OpenImageIO, the core's own EXR library.
 """
 
 from __future__ import annotations
@@ -42,17 +42,29 @@ def error_types() -> tuple[type, ...]:
         return (CoreMissing, OSError, ValueError)
 
 
-def result_channels(path: str | os.PathLike) -> list[str]:
-    """Channel names of a result EXR (``R, G, B, depth.Z, key.A ...``)."""
+def _header(path: str | os.PathLike):
     import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(os.fspath(path))
     if inp is None:
         raise OSError(f"{path}: cannot open ({oiio.geterror().strip()})")
     try:
-        return list(inp.spec().channelnames)
+        return inp.spec()
     finally:
         inp.close()
+
+
+def result_channels(path: str | os.PathLike) -> list[str]:
+    """Channel names of a result EXR (``R, G, B, depth.Z, key.A ...``)."""
+    return list(_header(path).channelnames)
+
+
+def result_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(width, height) of a result EXR's display window: the plate's frame, the render size to match.
+
+    (Blender reports no size for a multilayer EXR until its pixels are first drawn.)"""
+    spec = _header(path)
+    return int(spec.full_width), int(spec.full_height)
 
 
 def read_pixel(path: str | os.PathLike, channel: str, x: int, y: int) -> float:

@@ -195,6 +195,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
             far=self.far if self.use_key else None,
             softness=self.softness,
             invert=self.invert,
+            window="display",  # Blender's compositor ignores EXR windows: overscan results framed for it
         )
 
     @guarded
@@ -283,8 +284,8 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         compat.enable_compositing(scene)
         x, y = _cursor(context, (-900.0, 300.0))
         sockets = results.add_result_nodes(tree, image, location=(x, y), frames=numbers)
-        if self.match_resolution and image.size[0] > 0:
-            scene.render.resolution_x, scene.render.resolution_y = image.size[:]
+        if self.match_resolution:
+            scene.render.resolution_x, scene.render.resolution_y = core.result_size(plan[0][2])
         if len(numbers) > 1:
             scene.frame_start, scene.frame_end = numbers[0], numbers[-1]
         if numbers:

@@ -99,6 +99,13 @@ def _set_output_format(scene, out_pattern: str) -> None:
     scene.render.use_file_extension = True
 
 
+def _config(dk, args):
+    """The core's settings for each frame. Results are framed to the plate's display window: Blender's
+    compositor ignores EXR windows, and would centre an overscan result's data window."""
+    return dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far,
+                            softness=args.softness or 0.0, invert=args.invert, window="display")
+
+
 def _feed(bpy, scene, result: str, args) -> None:
     images = results.result_images()
     if not images:
@@ -171,8 +178,7 @@ def run(args) -> int:
             scene.eevee.taa_render_samples = args.samples
     if args.percentage is not None:
         scene.render.resolution_percentage = args.percentage
-    config = dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far, softness=args.softness or 0.0,
-                              invert=args.invert)
+    config = _config(dk, args)
     for f, plate, target in plan:
         t0 = time.time()
         result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration)["exr"]

@@ -86,7 +86,7 @@ def _cmd_process(args) -> int:
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
                            antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
                            segmentation=args.segmentation, n_segments=args.superpixels, rgb_encoding=args.rgb_encoding,
-                           min_confidence=args.min_confidence)
+                           min_confidence=args.min_confidence, window=args.window)
     if has_token(args.plate):
         def progress(frame, i, count, written, seconds):
             paths = ", ".join(f"{kind} {path}" for kind, path in written.items())
@@ -187,6 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--segmentation", default="slic", metavar="ENGINE",
                    help="superpixel engine: slic (default), seeds, ers or crs")
     p.add_argument("--superpixels", type=_count, metavar="N", help="superpixels per frame (default: one per ToF sample)")
+    p.add_argument("--window", choices=("data", "display"), default="data",
+                   help="pixel window of the results when the plate's data window differs from its display window "
+                        "(overscan): data (default: kept, both windows written, as Nuke expects) or display "
+                        "(cropped/padded to the display window, for Blender, whose compositor ignores the windows)")
     p.add_argument("--min-confidence", type=_share, default=0.5, metavar="C",
                    help="superpixel upscaler: ToF samples of the plate's confidence channel below C that lie between "
                         "two surfaces are flying pixels and never vote (default 0.5; 0 ignores the channel)")

@@ -20,6 +20,10 @@ __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "pro
            "output_paths"]
 
 
+#: ``ProcessConfig.window`` values: the results' pixel window.
+WINDOWS = ("data", "display")
+
+
 @dataclass
 class ProcessConfig:
     """What ``depthkey process`` does to a frame.
@@ -55,6 +59,14 @@ class ProcessConfig:
         samples): one of ``depthkey.color.LINEAR_ENCODINGS``, default ``linear-rec709`` (the working
         space, what Blender's compositor expects); e.g. ``linear-acescg`` for an ACES pipeline. The
         results name it in ``depthkey:colorEncoding`` and in the standard ``chromaticities``.
+    window : {'data', 'display'}
+        The pixel window of the results of a plate whose RGB data window differs from its
+        display window (overscan, or a data window inside the display window). ``'data'``
+        (default): the plate's data window, overscan kept, both windows written, so Nuke and
+        OpenImageIO place the result by them. ``'display'``: cropped or padded to the display
+        window (outside the data window: RGB, key, layers 0, depth NaN, superpixel id -1, no
+        deep sample), for Blender, whose compositor ignores the windows and centres an image's
+        data window on the render (the add-on and ``render.py`` ask for it).
     min_confidence : float
         Superpixel upscaler, plates with a ToF ``confidence`` channel: samples below this (0..1,
         default 0.5) that lie between two surfaces are flying pixels and never vote, even where
@@ -76,6 +88,7 @@ class ProcessConfig:
     layers: int | tuple | list | None = None
     deep: bool = False
     rgb_encoding: str = "linear-rec709"
+    window: str = "data"
     min_confidence: float = 0.5
     method_params: dict = field(default_factory=dict)
 
@@ -90,6 +103,8 @@ class ProcessConfig:
         if (isinstance(self.min_confidence, bool) or not isinstance(self.min_confidence, (int, float))
                 or not 0.0 <= self.min_confidence <= 1.0):
             raise ParameterError(f"min_confidence: expected a number from 0 to 1, found {self.min_confidence!r}")
+        if self.window not in WINDOWS:
+            raise ParameterError(f"window: expected one of {', '.join(map(repr, WINDOWS))}, found {self.window!r}")
         if isinstance(self.layers, int) and self.layers < 2:
             raise ParameterError(f"layers must be at least 2, found {self.layers}")
         from .color import LINEAR_ENCODINGS
@@ -203,6 +218,29 @@ def _inputs(plates, calibration) -> list[tuple[str, str]]:
     return found + [("calibration sidecar", sidecar_path(p)) for p in plates if os.path.exists(sidecar_path(p))]
 
 
+def _reframe(a: np.ndarray | None, origin: tuple[int, int], window: tuple[int, int, int, int], fill) -> np.ndarray | None:
+    """``a`` (a data window whose top-left pixel is at ``origin``) cropped or padded to ``window``
+    (``(x, y, width, height)``, the same coordinates), ``fill`` where the data window does not reach."""
+    if a is None:
+        return None
+    x0, y0, w, h = window
+    ox, oy = origin
+    H, W = a.shape[:2]
+    out = np.full((h, w) + a.shape[2:], fill, dtype=a.dtype)
+    xa, xb = max(x0, ox), min(x0 + w, ox + W)
+    ya, yb = max(y0, oy), min(y0 + h, oy + H)
+    if xa < xb and ya < yb:
+        out[ya - y0:yb - y0, xa - x0:xb - x0] = a[ya - oy:yb - oy, xa - ox:xb - ox]
+    return out
+
+
+def _fill(channel: str) -> float:
+    """What a result channel holds where there is no data: no depth, no superpixel, else nothing."""
+    if channel.endswith(".Z"):
+        return np.nan
+    return -1.0 if channel == "superpixel.id" else 0.0
+
+
 def _encoded(rgb: np.ndarray, layers: dict, encoding: str) -> tuple[np.ndarray, dict]:
     """The plate RGB and the depth layers' RGB channels in ``encoding`` (a linear gamut)."""
     if encoding == "linear-rec709":
@@ -246,6 +284,16 @@ def process_file(
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
     result = process_plate(plate, config)
     rgb, layers = _encoded(plate.rgb, result.layers, config.rgb_encoding)
+    plate_rgb, depth, key, labels, alpha = plate.rgb, result.depth, result.key, result.labels, plate.alpha
+    origin, display = plate.origin, plate.display_window
+    if config.window == "display" and display is not None:
+        def to_display(a, fill):
+            return _reframe(a, origin, display, fill)
+
+        rgb, plate_rgb, key, alpha = (to_display(a, 0) for a in (rgb, plate_rgb, key, alpha))
+        depth, labels = to_display(depth, np.nan), to_display(labels, -1)
+        layers = {name: to_display(a, _fill(name)) for name, a in layers.items()}
+        origin, display = display[:2], None
     number = plate.frame if plate.frame is not None else frame
     attrs = {
         "depthkey:method": config.method + (" (fast)" if config.fast and config.method == "superpixel" else ""),
@@ -261,22 +309,21 @@ def process_file(
     written = {
         "exr": write_result(
             targets["exr"], rgb, layers, frame=number, timecode=plate.timecode, fps=plate.fps,
-            attributes=attrs, origin=plate.origin, display_window=plate.display_window, metadata=plate.metadata,
+            attributes=attrs, origin=origin, display_window=display, metadata=plate.metadata,
         )
     }
     if config.deep:
         from .deep import write_deep
 
         deep_attrs = {k: attrs[k] for k in ("depthkey:source", "depthkey:colorEncoding", "chromaticities")}
-        written["deep"] = write_deep(targets["deep"], rgb, result.depth, labels=result.labels, alpha=plate.alpha,
-                                     frame=number, attributes=deep_attrs,
-                                     origin=plate.origin, display_window=plate.display_window)
+        written["deep"] = write_deep(targets["deep"], rgb, depth, labels=labels, alpha=alpha,
+                                     frame=number, attributes=deep_attrs, origin=origin, display_window=display)
     if preview is not None:
         from .viz import colorize_depth, display_rgb, side_by_side, write_png
 
-        tiles = [display_rgb(plate.rgb), colorize_depth(result.depth)]
-        if result.key is not None:
-            tiles.append((result.key * 255 + 0.5).astype(np.uint8))
+        tiles = [display_rgb(plate_rgb), colorize_depth(depth)]
+        if key is not None:
+            tiles.append((key * 255 + 0.5).astype(np.uint8))
         written["preview"] = write_png(preview, side_by_side(*tiles, width=2880))
     return written
 

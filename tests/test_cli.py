@@ -533,3 +533,63 @@ def test_process_min_confidence_reaches_the_upscaler(tmp_path):
         assert r.returncode == 0, r.stderr
     assert not _in_between(_depth(tmp_path / "on.exr")).any()  # default 0.5: the mixed samples never vote
     assert _in_between(_depth(tmp_path / "off.exr")).sum() > 500  # 0: the channel ignored, the ramp stays
+
+
+@pytest.mark.parametrize("data_window, display", [(((-12, -2), None), (0, 0, -16, -8)), (((3, 5), None), (0, 0, 10, 12))],
+                         ids=["overscan", "inset"])
+def test_window_display_crops_or_pads_every_result_to_the_display_window(independent_plate, tmp_path, data_window,
+                                                                          display):
+    """--window display (what the Blender add-on asks for): every result covers the display window
+    exactly, each pixel where the plate's is, nothing where the plate's data window does not reach."""
+    from depthkey import read_deep, read_plate
+
+    rgb, z = step_scene()
+    H, W = rgb.shape[:2]
+    (ox, oy), _ = data_window
+    dw, dh = W + display[2], H + display[3]
+    extra = {"dataWindow": ((ox, oy), (ox + W - 1, oy + H - 1)), "displayWindow": ((0, 0), (dw - 1, dh - 1))}
+    path = independent_plate(rgb=rgb, z=z, rgb_extra=extra, depth_extra={"displayWindow": extra["displayWindow"]})
+    plate = read_plate(path)
+    r = run("process", path, "-o", tmp_path / "d.exr", "--window", "data", "--deep", "--near", "0.5", "--far", "2")
+    assert r.returncode == 0, r.stderr
+    r = run("process", path, "-o", tmp_path / "s.exr", "--window", "display", "--deep", "--near", "0.5", "--far", "2")
+    assert r.returncode == 0, r.stderr
+    full = _read_all(tmp_path / "d.exr")
+    inp = oiio.ImageInput.open(str(tmp_path / "s.exr"))
+    spec = inp.spec()
+    assert (spec.x, spec.y, spec.width, spec.height) == (0, 0, dw, dh)
+    assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, dw, dh)
+    inp.close()
+    shown = _read_all(tmp_path / "s.exr")
+    ys, xs = np.mgrid[0:dh, 0:dw]
+    u, v = xs - ox, ys - oy
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    for name, arr in shown.items():
+        np.testing.assert_array_equal(arr[inside], full[name][v[inside], u[inside]], err_msg=name)
+        outside = arr[~inside]
+        if name == "depth.Z":
+            assert np.isnan(outside).all()
+        elif name == "superpixel.id":
+            assert (outside == -1).all()
+        else:
+            assert (outside == 0).all(), name
+    np.testing.assert_allclose(shown["R"][inside], plate.rgb[v[inside], u[inside], 0], atol=1e-3)
+    deep = read_deep(tmp_path / "s.deep.exr")
+    assert deep.origin == (0, 0) and deep.shape == (dh, dw) and deep.display_size == (dw, dh)
+    assert (deep.counts[~inside] == 0).all() and (deep.counts[inside] > 0).all()
+    # a plate without overscan is the same either way
+    plain = independent_plate(name="plain.exr")
+    run("process", plain, "-o", tmp_path / "p1.exr")
+    run("process", plain, "-o", tmp_path / "p2.exr", "--window", "display")
+    a, b = _read_all(tmp_path / "p1.exr"), _read_all(tmp_path / "p2.exr")
+    assert all(np.array_equal(a[n], b[n], equal_nan=True) for n in a)
+
+
+def _read_all(path):
+    inp = oiio.ImageInput.open(str(path))
+    try:
+        names = list(inp.spec().channelnames)
+        px = np.asarray(inp.read_image(0, 0, 0, len(names), oiio.FLOAT))
+    finally:
+        inp.close()
+    return {n: px[..., i] for i, n in enumerate(names)}

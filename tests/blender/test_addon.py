@@ -114,6 +114,7 @@ def test_process_plate_operator(fresh, tmp_path, capfd):
     from blender_addon import compat, results
 
     capfd.readouterr()
+    fresh.render.resolution_x, fresh.render.resolution_y = 640, 360  # Match Render Size sets the plate's
     assert bpy.ops.depthkey.process_plate(filepath=str(SAMPLE), output_dir=str(tmp_path), near=1.2, far=2.05,
                                           synchronous=True) == {"FINISHED"}
     # the empty scene has no camera: 4.2 / 4.5 would not render it, 5.0 renders a compositor without Render Layers
@@ -261,3 +262,46 @@ def test_result_passes_load_with_or_without_a_part_name(fresh, tmp_path, part_na
     assert {"rgb", "depth", "key"} <= set(sockets)
     assert sockets["rgb"].type == "RGBA" and sockets["depth"].name == "depth" and sockets["key"].name == "key"
     assert len([n for n in sockets["nodes"] if n.bl_idname == "CompositorNodeImage"]) == (2 if part_name else 1)
+
+
+
+@pytest.mark.parametrize("origin, grow", [((-12, -2), -16), ((2, 5), 10)], ids=["overscan", "inset"])
+def test_an_overscan_plate_lines_up_in_the_compositor(fresh, tmp_path, independent_plate, origin, grow):
+    """A plate whose data window overscans (or sits inside) its display window, off-centre. Blender's
+    compositor ignores EXR windows and centres an image's data window on the render, so Process
+    Plate writes results framed to the display window: each pixel where the plate's is."""
+    import OpenImageIO as oiio
+    from conftest import step_scene
+
+    from blender_addon import compat, results
+
+    rgb, z = step_scene()
+    rgb[..., 0] = np.arange(rgb.shape[1])[None, :] / 400.0  # R, G: the data window's column and row
+    rgb[..., 1] = np.arange(rgb.shape[0])[:, None] / 400.0
+    h, w = rgb.shape[:2]
+    dw, dh = w + grow, h + grow // 2
+    extra = {"dataWindow": (origin, (origin[0] + w - 1, origin[1] + h - 1)), "displayWindow": ((0, 0), (dw - 1, dh - 1))}
+    plate = independent_plate(rgb=rgb, z=z, rgb_extra=extra, depth_extra={"displayWindow": extra["displayWindow"]})
+    assert bpy.ops.depthkey.process_plate(filepath=str(plate), output_dir=str(tmp_path), synchronous=True) == {"FINISHED"}
+    scene = bpy.context.scene
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (dw, dh)  # the display window
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.render.resolution_percentage = 100
+    compat.standard_view(scene)
+    ensure_camera(scene)
+    tree = compat.compositor_tree(scene)
+    tree.links.new(results.find_result_sockets(tree)["rgb"], compat.final_output_socket(tree))
+    compat.set_exr(scene.render.image_settings, alpha=False)
+    scene.render.filepath = str(tmp_path / "shown.exr")
+    bpy.ops.render.render(write_still=True)
+    inp = oiio.ImageInput.open(scene.render.filepath)
+    got = np.asarray(inp.read_image("float"))[..., :2]
+    inp.close()
+    want = np.zeros((dh, dw, 2), np.float32)
+    ys, xs = np.mgrid[0:dh, 0:dw]
+    u, v = xs - origin[0], ys - origin[1]
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    want[inside] = rgb[v[inside], u[inside], :2]
+    assert got.shape == want.shape
+    assert np.abs(got - want).max() < 2e-3  # half floats

@@ -200,3 +200,15 @@ def test_the_add_on_uses_the_core_frame_patterns():
     assert frames.result_path("/p/shot.####.exr", "/o", 1001) == "/o/shot.depthkey.1001.exr"
     with pytest.raises(AttributeError):
         frames.nothing_of_that_name
+
+
+def test_render_frames_its_results_for_blender():
+    """render.py asks the core for results framed to the plate's display window (Blender's compositor
+    ignores EXR windows: an overscan result's data window would be centred), with the key it was given."""
+    from blender_addon import render
+
+    args = render.build_parser().parse_args(["--scene", "s.blend", "--plate", "p.####.exr", "--out", "o.####.exr",
+                                             "--near", "1.2", "--far", "2.05"])
+    config = render._config(depthkey, args)
+    assert config.window == "display" and (config.near, config.far) == (1.2, 2.05)
+    config.validate()
