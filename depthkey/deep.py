@@ -86,10 +86,12 @@ _TYPE_CODES = {np.dtype("uint32"): 0, np.dtype("float16"): 1, np.dtype("float32"
 _MAGIC = 20000630
 #: Header attributes the writer sets itself (never copied from ``DeepImage.attributes``).
 _STRUCTURAL = frozenset({
-    "channels", "compression", "dataWindow", "displayWindow", "lineOrder", "pixelAspectRatio",
-    "screenWindowCenter", "screenWindowWidth", "name", "type", "version", "chunkCount",
-    "maxSamplesPerPixel", "deepImageState", "idManifest", "tiles",
+    "channels", "compression", "dataWindow", "displayWindow", "lineOrder", "name", "type", "version",
+    "chunkCount", "maxSamplesPerPixel", "deepImageState", "idManifest", "tiles",
 })
+#: Required attributes that describe the image's framing: written with these defaults unless the
+#: attributes give them (a plate's anamorphic ``pixelAspectRatio`` reaches its deep EXR).
+_FRAMING = {"pixelAspectRatio": 1.0, "screenWindowCenter": (0.0, 0.0), "screenWindowWidth": 1.0}
 _ZLIB_LEVEL = 1  # deflate level for ZIPS (OpenEXR's own default is 4: ~5 % smaller, slower)
 _NONIMAGE = 0x800
 _LONGNAMES = 0x400
@@ -729,6 +731,29 @@ def encode_id_manifest(manifest: Mapping[int, str], *, channel: str = "id", comp
     return struct.pack("<Q", len(raw)) + zlib.compress(raw, 4)
 
 
+def _framing(extra: Mapping[str, Any]) -> dict[str, Any]:
+    """The framing attributes to write: ``_FRAMING``'s defaults, replaced by valid given ones."""
+    out = dict(_FRAMING)
+    for key in ("pixelAspectRatio", "screenWindowWidth"):
+        if key in extra:
+            v = extra[key]
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and np.isfinite(v)
+            if not ok or (key == "pixelAspectRatio" and v <= 0):
+                raise ParameterError(f"attribute {key!r} must be a finite {'positive ' if key == 'pixelAspectRatio' else ''}"
+                                     f"number, found {v!r}")
+            out[key] = float(v)
+    if "screenWindowCenter" in extra:
+        v = extra["screenWindowCenter"]
+        try:
+            x, y = (float(c) for c in v)
+        except (TypeError, ValueError):
+            raise ParameterError(f"attribute 'screenWindowCenter' must be two numbers, found {v!r}") from None
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise ParameterError(f"attribute 'screenWindowCenter' must be two finite numbers, found {v!r}")
+        out["screenWindowCenter"] = (x, y)
+    return out
+
+
 def _header(image: DeepImage, chans: list[tuple[str, int]], compression: int, max_samples: int,
             extra: Mapping[str, Any]) -> tuple[bytes, int]:
     H, W = image.shape
@@ -739,15 +764,16 @@ def _header(image: DeepImage, chans: list[tuple[str, int]], compression: int, ma
     else:
         dx, dy = image.display_origin
         disp = struct.pack("<iiii", dx, dy, dx + image.display_size[0] - 1, dy + image.display_size[1] - 1)
+    framing = _framing(extra)
     attrs = [
         _attr("channels", "chlist", _chlist(chans)),
         _attr("compression", "compression", struct.pack("<B", compression)),
         _attr("dataWindow", "box2i", dw),
         _attr("displayWindow", "box2i", disp),
         _attr("lineOrder", "lineOrder", struct.pack("<B", 0)),
-        _attr("pixelAspectRatio", "float", struct.pack("<f", 1.0)),
-        _attr("screenWindowCenter", "v2f", struct.pack("<ff", 0.0, 0.0)),
-        _attr("screenWindowWidth", "float", struct.pack("<f", 1.0)),
+        _attr("pixelAspectRatio", "float", struct.pack("<f", framing["pixelAspectRatio"])),
+        _attr("screenWindowCenter", "v2f", struct.pack("<ff", *framing["screenWindowCenter"])),
+        _attr("screenWindowWidth", "float", struct.pack("<f", framing["screenWindowWidth"])),
         _attr("name", "string", b"deep"),
         _attr("type", "string", b"deepscanline"),
         _attr("version", "int", struct.pack("<i", 1)),
@@ -759,6 +785,8 @@ def _header(image: DeepImage, chans: list[tuple[str, int]], compression: int, ma
         attrs.append(_attr("idManifest", "idmanifest", encode_id_manifest(image.manifest)))
     long_names = any(len(n) > 31 for n, _ in chans)
     for key, value in extra.items():
+        if key in _FRAMING:
+            continue
         if key in _STRUCTURAL:
             raise ParameterError(f"attribute {key!r} is set by the deep writer itself and cannot be given")
         if len(key) > 31:
@@ -923,7 +951,9 @@ def write_deep_image(
         Deflate level for ``zips``, 1..9 (default 1, the fastest; OpenEXR's default 4 makes
         files about 5 % smaller). Compressed with libdeflate when the system has it, else zlib.
     attributes : mapping, optional
-        Extra header attributes (str, int or float values), merged over ``image.attributes``.
+        Extra header attributes (str, int or float values), merged over ``image.attributes``;
+        ``pixelAspectRatio``, ``screenWindowWidth`` (numbers) and ``screenWindowCenter`` (two
+        numbers) replace the writer's defaults (1, 1, (0, 0)).
 
     Returns
     -------
@@ -1084,7 +1114,7 @@ def write_deep(
     frame : int, optional
         Stored as ``depthkey:frame``.
     attributes : mapping, optional
-        Extra header attributes (str, int or float).
+        Extra header attributes (str, int or float; the framing ones as in :func:`write_deep_image`).
     origin : (int, int)
         ``(x, y)`` of the top-left pixel: the data window's origin (a plate's ``origin``).
     display_window : (x, y, width, height), optional
@@ -1514,6 +1544,8 @@ def read_deep(path: str | os.PathLike, *, part: int | None = None) -> DeepImage:
     attributes = {}
     for k, (t, p) in hdr.items():
         v = _attr_value(t, p)
+        if k == "screenWindowCenter" and t == "v2f" and len(p) == 8:
+            v = struct.unpack("<ff", p)
         if v is not None and k not in _STRUCTURAL:
             attributes[k] = v
     if types[part] == "deeptile":

@@ -315,7 +315,12 @@ def process_file(
     if config.deep:
         from .deep import write_deep
 
-        deep_attrs = {k: attrs[k] for k in ("depthkey:source", "depthkey:colorEncoding", "chromaticities")}
+        from .deep import _STRUCTURAL
+        from .plate import exr_attributes
+
+        # the plate's simple metadata (camera, owner, pixel aspect ...), then depthkey's own
+        deep_attrs = {k: v for k, v in exr_attributes(plate.metadata).items() if k not in _STRUCTURAL}
+        deep_attrs.update({k: attrs[k] for k in ("depthkey:source", "depthkey:colorEncoding", "chromaticities")})
         written["deep"] = write_deep(targets["deep"], rgb, depth, labels=labels, alpha=alpha,
                                      frame=number, attributes=deep_attrs, origin=origin, display_window=display)
     if preview is not None:

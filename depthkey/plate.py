@@ -187,6 +187,36 @@ _NOT_PASSED = frozenset({"compression", "name", "type", "version", "channels", "
 _NOT_PASSED_PREFIXES = ("oiio:", "openexr:", "depthkey:")
 
 
+#: OpenImageIO's names for the standard OpenEXR attributes its EXR reader renames -> OpenEXR's.
+_EXR_NAMES = {"Copyright": "owner", "DateTime": "capDate", "ImageDescription": "comments", "ExposureTime": "expTime",
+              "FNumber": "aperture", "PixelAspectRatio": "pixelAspectRatio", "XResolution": "xDensity"}
+#: ... and the ones it derives (from xDensity and pixelAspectRatio), which OpenEXR does not store.
+_OIIO_DERIVED = frozenset({"YResolution", "ResolutionUnit"})
+
+
+def exr_attributes(metadata: Mapping[str, tuple[str, Any]]) -> dict[str, Any]:
+    """The simple attributes of :attr:`Plate.metadata` under the names OpenEXR gives them.
+
+    Strings, ints and floats (and ``screenWindowCenter``'s two floats), for EXR writers that are
+    not OpenImageIO (the deep EXR's): ``Copyright`` becomes ``owner`` again, ``DateTime``
+    ``capDate``, and so on. Attributes of other types (matrices, vectors, time codes) are left out.
+    """
+    out: dict[str, Any] = {}
+    for name, (typ, value) in metadata.items():
+        if name in _OIIO_DERIVED:
+            continue
+        name = _EXR_NAMES.get(name, name)
+        if typ == "string" and isinstance(value, str):
+            out[name] = value
+        elif typ == "int" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            out[name] = int(value)
+        elif typ == "float" and isinstance(value, (int, float, np.number)) and not isinstance(value, bool):
+            out[name] = float(value)
+        elif typ == "float2" and name == "screenWindowCenter":
+            out[name] = tuple(float(v) for v in value)
+    return out
+
+
 def _meta_from_spec(spec) -> dict[str, Any]:
     meta: dict[str, Any] = {}
     frame = spec.getattribute("depthkey:frame")

@@ -498,6 +498,34 @@ def test_results_keep_the_plates_metadata(independent_plate, tmp_path):
     assert h["depthkey:method"] == "superpixel" and h["compression"] == OpenEXR.ZIP_COMPRESSION
 
 
+def test_the_deep_exr_keeps_the_plates_simple_metadata(independent_plate, tmp_path):
+    """The deep EXR (written by depthkey's own writer) takes the plate's string and number
+    attributes under their OpenEXR names, and its pixel aspect ratio: an anamorphic plate's deep
+    image is anamorphic too. Matrices and vectors are left out."""
+    from test_deep import header_attributes
+
+    import struct
+
+    extra = {"owner": "Studio A", "capDate": "2026:12:01 10:11:12", "comments": "take 3", "expTime": 0.02,
+             "aperture": 2.8, "xDensity": 72.0, "pixelAspectRatio": 2.0, "screenWindowWidth": 1.5,
+             "com.arri.camera.serial": "K1.71234", "camera:iso": 800,
+             "worldToCamera": np.eye(4, dtype=np.float32), "depthkey:method": "stale"}
+    path = independent_plate(rgb_extra=extra, depth_extra={"pixelAspectRatio": 2.0, "screenWindowWidth": 1.5})
+    r = run("process", path, "-o", tmp_path / "r.exr", "--deep")
+    assert r.returncode == 0, r.stderr
+    attrs, _, _ = header_attributes(tmp_path / "r.deep.exr")
+    value = {"string": lambda p: p.decode(), "int": lambda p: struct.unpack("<i", p)[0],
+             "float": lambda p: struct.unpack("<f", p)[0]}
+    got = {k: value[t](p) for k, (t, p) in attrs.items() if t in value}
+    for key in ("owner", "capDate", "comments", "com.arri.camera.serial", "camera:iso"):
+        assert got[key] == extra[key], key
+    for key in ("expTime", "aperture", "xDensity", "pixelAspectRatio", "screenWindowWidth"):
+        assert got[key] == pytest.approx(extra[key]), key
+    assert attrs["pixelAspectRatio"][0] == "float"
+    assert not {"worldToCamera", "Copyright", "DateTime", "YResolution", "ResolutionUnit"} & set(attrs)
+    assert got["depthkey:source"] == "plate.exr" and "depthkey:method" not in got
+
+
 def test_info_on_a_sequence_reports_its_frames_and_gaps(independent_plate, tmp_path):
     _sequence(independent_plate, frames=(1001, 1002, 1003, 1007, 1010, 1011))
     r = run("info", tmp_path / "shot.####.exr")

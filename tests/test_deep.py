@@ -536,3 +536,32 @@ def test_write_deep_keeps_a_plates_windows(tmp_path):
     with pytest.raises(ParameterError, match="display_window: expected 4 integers"):
         write_deep(tmp_path / "e.exr", rgb, depth, labels=labels, display_window=(0, 0, 10))
     assert sorted(os.listdir(tmp_path)) == ["d.exr"]
+
+
+def test_framing_attributes_replace_the_defaults_and_read_back(tmp_path):
+    """pixelAspectRatio / screenWindowWidth / screenWindowCenter: 1, 1, (0, 0) unless given; given
+    ones are written (OpenImageIO reads them), read back, and kept by a read-write round trip."""
+    import OpenImageIO as oiio
+
+    rgb, depth, labels, _ = disc_scene(16, 12)
+    plain = write_deep(tmp_path / "plain.exr", rgb, depth, labels=labels)
+    attrs, _, _ = header_attributes(plain)
+    assert struct.unpack("<f", attrs["pixelAspectRatio"][1])[0] == 1.0
+    assert struct.unpack("<ff", attrs["screenWindowCenter"][1]) == (0.0, 0.0)
+    framed = write_deep(tmp_path / "ana.exr", rgb, depth, labels=labels,
+                        attributes={"pixelAspectRatio": 2.0, "screenWindowWidth": 1.5, "screenWindowCenter": (0.25, -0.5)})
+    spec, _ = oiio_deep(framed)
+    assert spec.getattribute("PixelAspectRatio") == 2.0 and spec.getattribute("screenWindowWidth") == 1.5
+    back = read_deep(framed)
+    assert back.attributes["pixelAspectRatio"] == 2.0 and back.attributes["screenWindowCenter"] == (0.25, -0.5)
+    again = write_deep_image(tmp_path / "again.exr", back)
+    attrs, _, _ = header_attributes(again)
+    assert struct.unpack("<f", attrs["pixelAspectRatio"][1])[0] == 2.0
+    assert struct.unpack("<ff", attrs["screenWindowCenter"][1]) == (0.25, -0.5)
+    for bad, match in [({"pixelAspectRatio": 0.0}, "'pixelAspectRatio' must be a finite positive number, found 0.0"),
+                       ({"pixelAspectRatio": "wide"}, "'pixelAspectRatio' must be a finite positive number"),
+                       ({"screenWindowWidth": float("inf")}, "'screenWindowWidth' must be a finite number"),
+                       ({"screenWindowCenter": (1.0,)}, "'screenWindowCenter' must be two numbers")]:
+        with pytest.raises(ParameterError, match=match):
+            write_deep(tmp_path / "bad.exr", rgb, depth, labels=labels, attributes=bad)
+    assert not (tmp_path / "bad.exr").exists()
