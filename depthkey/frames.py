@@ -8,7 +8,6 @@ also writes; ``1001-1010``, ``1001-1010x2`` and ``1001,1003,1010`` are frame lis
 
 from __future__ import annotations
 
-import glob
 import os
 import re
 
@@ -75,10 +74,8 @@ def find_sequence(path: str) -> tuple[str, list[int]]:
         return path, []
     head, digits, ext = parts
     pattern = head + "#" * len(digits) + ext
-    frames = []
-    for found in glob.glob(glob.escape(head) + "[0-9]" * len(digits) + glob.escape(ext)):
-        frames.append(int(split_numbered(found)[1]))
-    return pattern, sorted(frames)
+    # the frames whose names expand() gives, as for any pattern: frame 10000 of shot.####.exr too
+    return pattern, sequence_frames(pattern)
 
 
 def _on_disk(pattern: str) -> list[tuple[int, str]]:

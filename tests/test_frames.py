@@ -48,3 +48,14 @@ def test_sequence_files(tmp_path):
     (tmp_path / "two.0007.v0007.exr").write_bytes(b"")
     (tmp_path / "two.0007.v0008.exr").write_bytes(b"")  # the tokens of one name are one frame
     assert frames.sequence_frames(str(tmp_path / "two.####.v####.exr")) == [7]
+
+
+def test_find_sequence_takes_the_frames_the_pattern_names(tmp_path):
+    """From one chosen file (the add-on's Whole Sequence) to its pattern and frames: the same frames
+    as the pattern's (a sequence running past 9999 keeps its 5-digit frames)."""
+    for name in ("shot.9998.exr", "shot.9999.exr", "shot.10000.exr", "shot.999.exr", "shot.09997.exr"):
+        (tmp_path / name).write_bytes(b"")
+    pattern, found = frames.find_sequence(str(tmp_path / "shot.9999.exr"))
+    assert pattern == str(tmp_path / "shot.####.exr") and found == [9998, 9999, 10000]
+    assert found == frames.sequence_frames(pattern)
+    assert frames.find_sequence(str(tmp_path / "take.exr")) == (str(tmp_path / "take.exr"), [])
