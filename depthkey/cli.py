@@ -29,6 +29,121 @@ def _ranges(frames: list[int]) -> str:
     return ", ".join(out)
 
 
+def _windows_line(x, y, W, H, full) -> str | None:
+    dx, dy, dw, dh = full
+    if (x, y, W, H) == full:
+        return None
+    return f"windows:      data {W}x{H} at ({x},{y}), display {dw}x{dh} at ({dx},{dy})"
+
+
+def _depth_line(d) -> str:
+    import numpy as np
+
+    ok = np.isfinite(d)
+    if not ok.any():
+        return "depth:        no pixel has a depth"
+    v = d[ok]
+    line = f"depth range:  {v.min():.3f} .. {v.max():.3f} m (median {float(np.median(v)):.3f} m)"
+    return line + (f", {int((~ok).sum())} px without depth" if not ok.all() else "")
+
+
+def _header_of(path: str):
+    """The first part's OpenImageIO spec, or None when OpenImageIO cannot open the file (the plate
+    reader then says why)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        oiio.geterror()
+        return None
+    try:
+        return inp.spec()
+    finally:
+        inp.close()
+
+
+def _describe_result(path: str, spec) -> None:
+    """``depthkey info`` on a result EXR that ``depthkey process`` wrote."""
+    import numpy as np
+    import OpenImageIO as oiio
+
+    names = list(spec.channelnames)
+    attr = spec.getattribute
+    print(f"result:       {os.path.abspath(path)}")
+    src = attr("depthkey:source")
+    print(f"made by:      depthkey process, method {attr('depthkey:method')}" + (f", from {src}" if src else ""))
+    print(f"raster:       {spec.width}x{spec.height}")
+    line = _windows_line(spec.x, spec.y, spec.width, spec.height,
+                         (spec.full_x, spec.full_y, spec.full_width, spec.full_height))
+    if line:
+        print(line)
+    layers = sorted({n.split(".")[0] for n in names if n.startswith("layer")})
+    plain = [n for n in names if not n.startswith("layer")]
+    print(f"channels:     {', '.join(plain)}" + (f" + {len(layers)} depth layers (RGBA)" if layers else ""))
+    inp = oiio.ImageInput.open(path)
+    try:
+        def channel(name):
+            i = names.index(name)
+            return np.asarray(inp.read_image(0, 0, i, i + 1, oiio.FLOAT))[..., 0]
+
+        if "depth.Z" in names:
+            print(_depth_line(channel("depth.Z")))
+        if "key.A" in names:
+            k = channel("key.A")
+            near, far = attr("depthkey:keyNear"), attr("depthkey:keyFar")
+            rng = f"{near:g} .. {far:g} m, " if near is not None and far is not None else ""
+            print(f"key:          {rng}{100 * float(np.mean(k > 0.5)):.1f} % of the pixels keyed")
+        if "confidence.A" in names:
+            c = channel("confidence.A")
+            print(f"confidence:   median {float(np.median(c)):.2f}, {100 * float(np.mean(c < 0.5)):.1f} % of the pixels "
+                  "below 0.5 (uncertain, worth a look)")
+    finally:
+        inp.close()
+    if attr("depthkey:layers"):
+        print(f"layers:       {attr('depthkey:layers').replace(';', ', ')}")
+    print(f"encoding:     {attr('depthkey:colorEncoding') or 'linear-rec709'}")
+    frame = attr("depthkey:frame")
+    if frame is None:
+        frame = attr("frame")
+    if frame is not None:
+        print(f"frame:        {frame}")
+    tc = spec.get_string_attribute("smpte:TimeCode")
+    if tc:
+        print(f"timecode:     {tc}")
+
+
+def _describe_deep(path: str) -> None:
+    """``depthkey info`` on a deep EXR."""
+    import numpy as np
+
+    from .deep import read_deep
+
+    deep = read_deep(path)
+    H, W = deep.shape
+    counts = np.asarray(deep.counts)
+    print(f"deep image:   {os.path.abspath(path)}")
+    src = deep.attributes.get("depthkey:source")
+    if src:
+        print(f"made by:      depthkey process --deep, from {src}")
+    print(f"raster:       {W}x{H}")
+    full = (*deep.display_origin, *(deep.display_size or (W, H))) if deep.display_size else (*deep.origin, W, H)
+    line = _windows_line(*deep.origin, W, H, full)
+    if line:
+        print(line)
+    print(f"samples:      {deep.nsamples} ({deep.nsamples / counts.size:.2f} a pixel, at most {int(counts.max())}; "
+          f"{int((counts == 0).sum())} px empty), state {deep.state}")
+    print(f"channels:     {', '.join(sorted(deep.channels))}")
+    if "Z" in deep.channels and deep.nsamples:
+        z = np.asarray(deep.channels["Z"], dtype=np.float64)
+        print(f"depth range:  {z.min():.3f} .. {z.max():.3f} m")
+    enc = deep.attributes.get("depthkey:colorEncoding")
+    if enc:
+        print(f"encoding:     {enc}")
+    frame = deep.attributes.get("depthkey:frame")
+    if frame is not None:
+        print(f"frame:        {frame}")
+
+
 def _cmd_info(args) -> int:
     from . import frames as fr
     from .plate import read_plate
@@ -42,6 +157,13 @@ def _cmd_info(args) -> int:
         print(f"sequence:     {os.path.abspath(path)}: {len(found)} frame{'s' if len(found) != 1 else ''}, "
               f"{found[0]}-{found[-1]}" + (f", missing {_ranges(missing)}" if missing else ", no gaps"))
         path = fr.expand(path, found[0])
+    spec = _header_of(path) if os.path.isfile(path) else None
+    if spec is not None and spec.deep:
+        _describe_deep(path)
+        return 0
+    if spec is not None and spec.getattribute("depthkey:method") is not None:
+        _describe_result(path, spec)
+        return 0
     plate = read_plate(path, calibration=args.calibration)
     (W, H), (w, h) = plate.rgb_size, plate.tof_size
     valid = plate.valid
@@ -164,8 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show Python tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("info", help="describe a plate: parts, rasters, calibration, encoding",
-                       description="Print what a plate holds: parts, rasters, calibration and colour encoding.")
+    p = sub.add_parser("info", help="describe a plate (or a result / deep EXR): parts, rasters, calibration, encoding",
+                       description="Print what a plate holds: parts, rasters, calibration and colour encoding. On a "
+                                   "result or deep EXR of depthkey process: its channels, depth range, key, samples.")
     p.add_argument("plate", help="plate EXR (plate format v1, or Nuke/Blender multilayer with depth), or a sequence "
                                  "shot.####.exr: its frames on disk and gaps, then its first frame")
     p.add_argument("--calibration", metavar="JSON", help="calibration file overriding the header and sidecar")

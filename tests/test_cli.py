@@ -621,3 +621,28 @@ def _read_all(path):
     finally:
         inp.close()
     return {n: px[..., i] for i, n in enumerate(names)}
+
+
+def test_info_describes_a_result_and_a_deep_exr(independent_plate, tmp_path):
+    """depthkey info on what depthkey process wrote: a result (channels, depth, key, layers) and a
+    deep EXR (samples), not a misreading of them as plates. The step plate: 1 m left, 3 m right."""
+    path = independent_plate(name="step.exr")
+    r = run("process", path, "-o", tmp_path / "r.exr", "--key", "0.5:2", "--layers", "2", "--deep")
+    assert r.returncode == 0, r.stderr
+    r = run("info", tmp_path / "r.exr")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert f"result:       {tmp_path / 'r.exr'}" in out and "method superpixel, from step.exr" in out
+    assert "raster:       192x108" in out and "+ 2 depth layers (RGBA)" in out
+    assert "channels:     R, G, B, confidence.A, depth.Z, key.A, superpixel.id" in out
+    assert "depth range:  1.000 .. 3.000 m" in out
+    assert "key:          0.5 .. 2 m, 50.0 % of the pixels keyed" in out
+    assert "layers:       layer0" in out and "tof raster" not in out
+    r = run("info", tmp_path / "r.deep.exr")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert f"deep image:   {tmp_path / 'r.deep.exr'}" in out and "from step.exr" in out
+    assert "raster:       192x108" in out and "state tidy" in out and "0 px empty" in out
+    assert "channels:     A, B, G, R, Z, ZBack, id" in out and "depth range:  1.000 .. 3.000 m" in out
+    # a plate is still described as a plate
+    assert "tof raster:   16x9" in run("info", path).stdout
