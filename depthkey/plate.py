@@ -374,6 +374,7 @@ def _read_v1(inp, path: str, by_name: dict[str, _Part]) -> Plate:
     if not np.isfinite(depth).any():
         raise PlateError(f"{path}: part 'depth' channel 'Z' has no valid sample (all <= 0 or non-finite)")
     calib = _calibration_from_spec(sdep, path, pdep)
+    confidence = _check_confidence(path, dch.get("confidence"))
 
     gt: dict[str, np.ndarray] = {}
     pgt = by_name.get("groundtruth")
@@ -385,7 +386,7 @@ def _read_v1(inp, path: str, by_name: dict[str, _Part]) -> Plate:
         rgb=rgb,
         depth=depth,
         calib=calib,
-        confidence=dch.get("confidence"),
+        confidence=confidence,
         amplitude=dch.get("amplitude"),
         alpha=alpha,
         color_encoding=encoding,
@@ -394,6 +395,22 @@ def _read_v1(inp, path: str, by_name: dict[str, _Part]) -> Plate:
         ground_truth=gt,
         **meta,
     )
+
+
+def _check_confidence(path: str, conf: np.ndarray | None) -> np.ndarray | None:
+    """The depth part's ``confidence``: 0..1 (the upscaler compares it with ``min_confidence``), NaN as 0.
+
+    A camera SDK's 0..255 or 0..4095 scale would silently disable the flying-pixel test, so it is
+    refused with the range found."""
+    if conf is None:
+        return None
+    finite = np.isfinite(conf)
+    if finite.any():
+        lo, hi = float(conf[finite].min()), float(conf[finite].max())
+        if lo < 0.0 or hi > 1.0 + 1e-3:
+            raise PlateError(f"{path}: part 'depth' channel 'confidence' must lie in 0..1, found {lo:g}..{hi:g} "
+                             "(scale it to 0..1, or leave the channel out)")
+    return np.clip(np.where(finite, conf, 0.0), 0.0, 1.0).astype(np.float32)
 
 
 def _find_blender(channels: dict[str, tuple[_Part, str]]) -> tuple[list[str], str, str | None] | None:
@@ -616,8 +633,11 @@ def write_plate(
     d_ch, d_px = ["Z"], [z]
     for name, arr in (("confidence", confidence), ("amplitude", amplitude)):
         if arr is not None:
+            arr = np.nan_to_num(_as_2d(name, arr, (h, w)).astype(np.float32))
+            if name == "confidence" and (arr.min() < 0 or arr.max() > 1):
+                raise ParameterError(f"confidence must lie in 0..1, found {arr.min():g}..{arr.max():g}")
             d_ch.append(name)
-            d_px.append(np.nan_to_num(_as_2d(name, arr, (h, w)).astype(np.float32)))
+            d_px.append(arr)
     s_dep = _spec(w, h, d_ch, "float", "depth", compression)
     s_dep.full_width, s_dep.full_height = W, H
     _set_attrs(s_dep, calib.to_header())

@@ -279,3 +279,20 @@ def test_atomic_output_removes_temp_on_failure(tmp_path):
             open(tmp, "wb").write(b"partial")
             raise RuntimeError("boom")
     assert os.listdir(tmp_path) == []
+
+
+def test_confidence_on_another_scale_is_refused(independent_plate, tmp_path):
+    """The upscaler compares the confidence with 0.5: a camera SDK's 0..255 would disable that test
+    silently, so the reader refuses it with the range found; NaN reads as 0."""
+    rgb, z = step_scene()
+    conf = np.full_like(z, 200.0)
+    conf[0, 0] = 3.0
+    path = independent_plate(rgb=rgb, z=z, extra_depth_channels={"confidence": conf})
+    _expect(PlateError, "plate.exr: part 'depth' channel 'confidence' must lie in 0..1, found 3..200", read_plate, path)
+    ok = np.full_like(z, 0.75)
+    ok[1, 2] = np.nan
+    plate = read_plate(independent_plate(name="ok.exr", rgb=rgb, z=z, extra_depth_channels={"confidence": ok}))
+    assert plate.confidence[1, 2] == 0.0 and plate.confidence[0, 0] == 0.75
+    with pytest.raises(depthkey.ParameterError, match=r"confidence must lie in 0\.\.1, found 0\.75\.\.200"):
+        write_plate(tmp_path / "w.exr", rgb, z, confidence=np.where(conf > 100, 0.75, 200.0))
+    assert not (tmp_path / "w.exr").exists()
