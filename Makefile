@@ -48,6 +48,7 @@ demo: $(VENV)/.core
 	$(VENV)/bin/depthkey info $(DEMO_PLATE)
 	$(VENV)/bin/depthkey process $(DEMO_PLATE) -o $(DEMO_OUT)/studio.1001.depthkey.exr \
 		--near 1.2 --far 2.05 --preview $(DEMO_OUT)/studio.1001.preview.png
+	$(VENV)/bin/depthkey info $(DEMO_OUT)/studio.1001.depthkey.exr
 	@echo "demo results are in $(abspath $(DEMO_OUT))/ (open the preview PNG: RGB | upscaled depth | key)"
 
 test: $(VENV)/.test

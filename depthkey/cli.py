@@ -95,8 +95,8 @@ def _describe_result(path: str, spec) -> None:
             print(f"key:          {rng}{100 * float(np.mean(k > 0.5)):.1f} % of the pixels keyed")
         if "confidence.A" in names:
             c = channel("confidence.A")
-            print(f"confidence:   median {float(np.median(c)):.2f}, {100 * float(np.mean(c < 0.5)):.1f} % of the pixels "
-                  "below 0.5 (uncertain, worth a look)")
+            print(f"confidence:   median {float(np.median(c)):.2f} (the share of its superpixel's ToF votes that agree); "
+                  f"{100 * float(np.mean(c < 0.5)):.1f} % of the pixels below 0.5: uncertain, worth a look")
     finally:
         inp.close()
     if attr("depthkey:layers"):
