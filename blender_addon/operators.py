@@ -127,6 +127,10 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
     method: EnumProperty(name="Upscaler", items=_method_items, description="How the ToF depth is upscaled to the RGB raster")
     fast: BoolProperty(name="Fast (Preview)", default=False,
                        description="Superpixel upscaler's preview setting: half-resolution segmentation, about 3x faster")
+    min_confidence: FloatProperty(name="Min ToF Confidence", default=0.5, min=0.0, max=1.0,
+                                  description="Superpixel upscaler: samples of the plate's ToF confidence channel below "
+                                              "this that lie between two surfaces are flying pixels and never vote "
+                                              "(0 ignores the channel)")
     use_key: BoolProperty(name="Key", default=True, description="Also write a depth key pass (key.A)")
     near: FloatProperty(name="Near", default=1.2, min=0.0, description="Near end of the key (metres)", **LENGTH)
     far: FloatProperty(name="Far", default=2.05, min=0.0, description="Far end of the key (metres)", **LENGTH)
@@ -195,6 +199,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
             far=self.far if self.use_key else None,
             softness=self.softness,
             invert=self.invert,
+            min_confidence=float(self.min_confidence),
             window="display",  # Blender's compositor ignores EXR windows: overscan results framed for it
         )
 
@@ -308,6 +313,9 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         row = layout.row()
         row.active = self.method == "superpixel"
         row.prop(self, "fast")
+        row = layout.row()
+        row.active = self.method == "superpixel"
+        row.prop(self, "min_confidence")
         layout.prop(self, "use_key")
         col = layout.column()
         col.active = self.use_key

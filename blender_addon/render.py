@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--work-dir", metavar="DIR", help="where the processed plates go (default: <out folder>/depthkey)")
     p.add_argument("--method", default="superpixel", help="depth upscaler (default: superpixel)")
     p.add_argument("--fast", action="store_true", help="the superpixel upscaler's preview setting (about 3x faster)")
+    p.add_argument("--min-confidence", type=float, default=0.5, metavar="C",
+                   help="superpixel upscaler: ToF samples of the plate's confidence channel below C between two "
+                        "surfaces never vote (default 0.5; 0 ignores the channel)")
     p.add_argument("--near", type=float, metavar="M", help="depth key near (metres): sets the result's key and every DK Depth Key node")
     p.add_argument("--far", type=float, metavar="M", help="depth key far (metres)")
     p.add_argument("--softness", type=float, metavar="M", help="depth key softness (metres)")
@@ -103,7 +106,8 @@ def _config(dk, args):
     """The core's settings for each frame. Results are framed to the plate's display window: Blender's
     compositor ignores EXR windows, and would centre an overscan result's data window."""
     return dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far,
-                            softness=args.softness or 0.0, invert=args.invert, window="display")
+                            softness=args.softness or 0.0, invert=args.invert, min_confidence=args.min_confidence,
+                            window="display")
 
 
 def _feed(bpy, scene, result: str, args) -> None:
@@ -168,6 +172,8 @@ def run(args) -> int:
         if not os.path.isfile(plate):
             raise RenderError(f"{plate}: plate for frame {f} not found")
     _check_targets(bpy, dk, plan, args)
+    config = _config(dk, args)
+    config.validate()  # a bad setting fails before any folder is made or frame rendered
     work = os.path.abspath(args.work_dir or os.path.join(os.path.dirname(out_pattern), "depthkey"))
     os.makedirs(work, exist_ok=True)
     os.makedirs(os.path.dirname(out_pattern), exist_ok=True)
@@ -178,7 +184,6 @@ def run(args) -> int:
             scene.eevee.taa_render_samples = args.samples
     if args.percentage is not None:
         scene.render.resolution_percentage = args.percentage
-    config = _config(dk, args)
     for f, plate, target in plan:
         t0 = time.time()
         result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration)["exr"]

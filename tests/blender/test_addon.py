@@ -305,3 +305,23 @@ def test_an_overscan_plate_lines_up_in_the_compositor(fresh, tmp_path, independe
     want[inside] = rgb[v[inside], u[inside], :2]
     assert got.shape == want.shape
     assert np.abs(got - want).max() < 2e-3  # half floats
+
+
+def test_process_plate_passes_the_min_confidence(fresh, tmp_path):
+    """Min ToF Confidence reaches the core: on an edge the ToF blurs over two samples (a ramp to the
+    geometry, mixed to the sensor's confidence) the default rejects the mixed samples, 0 keeps them."""
+    import OpenImageIO as oiio
+    from test_pipeline import _blurred_edge_plate, _in_between
+
+    plate = _blurred_edge_plate(tmp_path / "edge.exr", with_confidence=True)
+    got = {}
+    for value in (0.5, 0.0):
+        out = tmp_path / f"out{value}"
+        assert bpy.ops.depthkey.process_plate(filepath=str(plate), output_dir=str(out), min_confidence=value,
+                                              use_key=False, sequence=False, synchronous=True) == {"FINISHED"}
+        inp = oiio.ImageInput.open(str(out / "edge.depthkey.exr"))
+        names = list(inp.spec().channelnames)
+        got[value] = np.asarray(inp.read_image(0, 0, names.index("depth.Z"), names.index("depth.Z") + 1, "float"))[..., 0]
+        inp.close()
+    assert not _in_between(got[0.5]).any()
+    assert _in_between(got[0.0]).sum() > 100

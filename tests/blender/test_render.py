@@ -211,4 +211,20 @@ def test_render_frames_its_results_for_blender():
                                              "--near", "1.2", "--far", "2.05"])
     config = render._config(depthkey, args)
     assert config.window == "display" and (config.near, config.far) == (1.2, 2.05)
+    assert config.min_confidence == 0.5
     config.validate()
+    args = render.build_parser().parse_args(["--plate", "p.####.exr", "--out", "o.####.exr", "--min-confidence", "1.5"])
+    with pytest.raises(depthkey.ParameterError, match="min_confidence: expected a number from 0 to 1, found 1.5"):
+        render._config(depthkey, args).validate()
+
+
+def test_render_refuses_a_bad_setting_before_any_work(composite_blend, tmp_path, capsys):
+    _, blend = composite_blend
+    from blender_addon import render
+
+    code = render.main(["--scene", str(blend), "--plate", str(SAMPLE), "--out", str(tmp_path / "r.####.exr"),
+                        "--min-confidence", "2", "--samples", "1", "--percentage", "5"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "min_confidence: expected a number from 0 to 1, found 2.0" in err and "Traceback" not in err
+    assert os.listdir(tmp_path) == []  # no work folder, no frame
