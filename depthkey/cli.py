@@ -29,10 +29,8 @@ def _ranges(frames: list[int]) -> str:
     return ", ".join(out)
 
 
-def _windows_line(x, y, W, H, full) -> str | None:
+def _windows_line(x, y, W, H, full) -> str:
     dx, dy, dw, dh = full
-    if (x, y, W, H) == full:
-        return None
     return f"windows:      data {W}x{H} at ({x},{y}), display {dw}x{dh} at ({dx},{dy})"
 
 
@@ -73,10 +71,9 @@ def _describe_result(path: str, spec) -> None:
     src = attr("depthkey:source")
     print(f"made by:      depthkey process, method {attr('depthkey:method')}" + (f", from {src}" if src else ""))
     print(f"raster:       {spec.width}x{spec.height}")
-    line = _windows_line(spec.x, spec.y, spec.width, spec.height,
-                         (spec.full_x, spec.full_y, spec.full_width, spec.full_height))
-    if line:
-        print(line)
+    full = (spec.full_x, spec.full_y, spec.full_width, spec.full_height)
+    if (spec.x, spec.y, spec.width, spec.height) != full:
+        print(_windows_line(spec.x, spec.y, spec.width, spec.height, full))
     layers = sorted({n.split(".")[0] for n in names if n.startswith("layer")})
     plain = [n for n in names if not n.startswith("layer")]
     print(f"channels:     {', '.join(plain)}" + (f" + {len(layers)} depth layers (RGBA)" if layers else ""))
@@ -127,9 +124,8 @@ def _describe_deep(path: str) -> None:
         print(f"made by:      depthkey process --deep, from {src}")
     print(f"raster:       {W}x{H}")
     full = (*deep.display_origin, *(deep.display_size or (W, H))) if deep.display_size else (*deep.origin, W, H)
-    line = _windows_line(*deep.origin, W, H, full)
-    if line:
-        print(line)
+    if (*deep.origin, W, H) != full:
+        print(_windows_line(*deep.origin, W, H, full))
     print(f"samples:      {deep.nsamples} ({deep.nsamples / counts.size:.2f} a pixel, at most {int(counts.max())}; "
           f"{int((counts == 0).sum())} px empty), state {deep.state}")
     print(f"channels:     {', '.join(sorted(deep.channels))}")
@@ -172,8 +168,7 @@ def _cmd_info(args) -> int:
     print(f"rgb raster:   {W}x{H}" + (" + alpha" if plate.alpha is not None else ""))
     if plate.origin != (0, 0) or plate.display_window is not None:
         x, y = plate.origin
-        dx, dy, dw, dh = plate.display_window or (x, y, W, H)
-        print(f"windows:      data {W}x{H} at ({x},{y}), display {dw}x{dh} at ({dx},{dy}) (kept in the results)")
+        print(_windows_line(x, y, W, H, plate.display_window or (x, y, W, H)) + " (kept in the results)")
     print(f"tof raster:   {w}x{h} ({int(valid.sum())} of {w * h} samples valid)")
     if valid.any():
         d = plate.depth[valid]

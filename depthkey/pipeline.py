@@ -290,7 +290,9 @@ def process_file(
         def to_display(a, fill):
             return _reframe(a, origin, display, fill)
 
-        rgb, plate_rgb, key, alpha = (to_display(a, 0) for a in (rgb, plate_rgb, key, alpha))
+        same = plate_rgb is rgb  # results in Rec.709: the plate's own array, reframed once
+        rgb, key, alpha = (to_display(a, 0) for a in (rgb, key, alpha))
+        plate_rgb = rgb if same else to_display(plate_rgb, 0)
         depth, labels = to_display(depth, np.nan), to_display(labels, -1)
         layers = {name: to_display(a, _fill(name)) for name, a in layers.items()}
         origin, display = display[:2], None

@@ -350,9 +350,7 @@ def register_depth(
         valid = keep
     else:
         if calib.model == "coaxial" and abs(sx - sy) < 1e-9 * sx:
-            grid = z.copy()
-            if confidence is not None:
-                confidence = confidence.copy()
+            grid = z.copy()  # (the confidence is copied by the np.where at the end)
         else:
             # aligned grid: sample the ToF raster at each grid cell's pre-image (nearest keeps values measured)
             gx = (np.arange(w) + 0.5) * sx
