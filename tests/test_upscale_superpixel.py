@@ -426,3 +426,26 @@ def test_non_finite_rgb_is_one_clear_error_on_every_path(kwargs, crop):
     with pytest.raises(ParameterError, match=r"^rgb: expected finite values, found 2 NaN/inf values, "
                                              r"the first at x=9, y=7 \(channel G\)$"):
         upscale(rgb, tof, method="superpixel", **kw)
+
+
+def test_sigma_rel_sets_the_tolerances():
+    """The tolerances follow the noise they are given: by default the frame's own (estimated), so a
+    4 cm step under 1 mm of noise stays two surfaces; told the noise is 5 % (a 25 cm tolerance at
+    2 m), the graph takes both sides for one surface and smooths across the step."""
+    from depthkey.facets import estimate_noise
+
+    H, W = 108, 192
+    rgb = np.empty((H, W, 3), np.float32)
+    rgb[:, :96] = (0.6, 0.25, 0.1)
+    rgb[:, 96:] = (0.1, 0.2, 0.45)
+    rgb += np.random.default_rng(0).normal(0, 0.004, rgb.shape).astype(np.float32)
+    z = np.where(np.arange(16)[None, :] < 8, 2.0, 2.04).astype(np.float32) * np.ones((9, 1), np.float32)
+    z *= 1 + 0.001 * np.random.default_rng(1).standard_normal(z.shape).astype(np.float32)
+    own = upscale(rgb, z, method="superpixel", n_segments=144)
+    np.testing.assert_array_equal(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=estimate_noise(z)), own)
+    assert not ((own > 2.008) & (own < 2.032)).any()
+    loose = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05)
+    assert ((loose > 2.008) & (loose < 2.032)).sum() > 1000
+    for bad in (0, -0.01, "x"):
+        with pytest.raises(ParameterError, match="sigma_rel"):
+            upscale(rgb, z, method="superpixel", sigma_rel=bad)

@@ -1792,6 +1792,7 @@ def superpixel(
     confidence: np.ndarray | None = None,
     min_confidence: float = 0.5,
     tolerance: float = 2.5,
+    sigma_rel: float | None = None,
     support: int | None = None,
     ring_weight: float = 0.5,
     tukey: float = 1.0,
@@ -1857,8 +1858,14 @@ def superpixel(
     min_confidence : float
         See ``confidence``. Default 0.5.
     tolerance : float
-        Noise tolerance of a mode, in noise stds (``sigma_rel * z``, estimated from the
-        frame), at least 2 mm. Default 2.5.
+        Noise tolerance of a mode, in noise stds (``sigma_rel * z``), at least 2 mm. Default 2.5.
+    sigma_rel : float, optional
+        The ToF's relative depth noise (std ``sigma_rel * z``) the tolerances are set from;
+        default: estimated from ``depth`` (:func:`depthkey.facets.estimate_noise`). Give the
+        sensor's single-frame noise when ``depth`` was averaged over frames
+        (:mod:`depthkey.temporal`): the averaged votes scatter less, but the tolerances also
+        absorb what is not noise (curvature within a superpixel's votes, mixing), and tightened
+        to the averaged noise they split curved surfaces into pieces.
     support : int, optional
         Dilation in samples of a superpixel's sample bounding box whose smooth samples
         support its plane (native votes, ``surface="plane"``). Default 2 (0 with ``preview``).
@@ -1940,6 +1947,8 @@ def superpixel(
     return_confidence = _bool("return_confidence", return_confidence)
     neighbours = check_number("neighbours", neighbours, low=0)
     tolerance = check_number("tolerance", tolerance, low=0, low_open=True)
+    if sigma_rel is not None:
+        sigma_rel = check_number("sigma_rel", sigma_rel, low=0, low_open=True)
     if support is None:
         support = PREVIEW["support"] if preview else 2
     support = int(check_number("support", support, low=0, high=16, integer=True))
@@ -2015,7 +2024,8 @@ def superpixel(
 
     # ---- the low-resolution domain: validity, noise, facets, flying samples
     filled, valid, far = fill_invalid(depth, hole_radius)
-    sigma_rel = estimate_noise(depth)
+    if sigma_rel is None:
+        sigma_rel = estimate_noise(depth)
     k_sigma = tolerance * sigma_rel
     native = votes != "base"
     facets = None
