@@ -98,6 +98,12 @@ def _describe_result(path: str, spec) -> None:
         inp.close()
     if attr("depthkey:layers"):
         print(f"layers:       {attr('depthkey:layers').replace(';', ', ')}")
+    pooled = attr("depthkey:temporalFrames")
+    if pooled is not None:
+        mean = attr("depthkey:temporalMeanFrames")
+        print("temporal:     " + ("no neighbour frame found on disk: the ToF is this frame's alone" if pooled == "none" else
+                                  f"ToF pooled with frames {pooled.replace(',', ', ')}"
+                                  + (f" ({mean:g} frames a sample on average)" if mean is not None else "")))
     print(f"encoding:     {attr('depthkey:colorEncoding') or 'linear-rec709'}")
     frame = attr("depthkey:frame")
     if frame is None:
@@ -203,7 +209,8 @@ def _cmd_process(args) -> int:
     config = ProcessConfig(method=args.method, near=near, far=far, softness=args.softness, invert=args.invert,
                            antialias=args.antialias, layers=args.layers, deep=args.deep, fast=args.fast,
                            segmentation=args.segmentation, n_segments=args.superpixels, rgb_encoding=args.rgb_encoding,
-                           min_confidence=args.min_confidence, window=args.window)
+                           min_confidence=args.min_confidence, window=args.window, temporal=args.temporal,
+                           temporal_tolerance=args.temporal_tolerance)
     if has_token(args.plate):
         def progress(frame, i, count, written, seconds):
             paths = ", ".join(f"{kind} {path}" for kind, path in written.items())
@@ -262,6 +269,28 @@ def _share(text: str) -> float:
     return value
 
 
+def _frames_radius(text: str) -> int:
+    from .pipeline import MAX_TEMPORAL
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of frames from 0 to {MAX_TEMPORAL}, found {text!r}") from None
+    if not 0 <= value <= MAX_TEMPORAL:
+        raise argparse.ArgumentTypeError(f"expected a whole number of frames from 0 to {MAX_TEMPORAL}, found {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, found {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, found {text}")
+    return value
+
+
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -312,6 +341,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-confidence", type=_share, default=0.5, metavar="C",
                    help="superpixel upscaler: ToF samples of the plate's confidence channel below C that lie between "
                         "two surfaces are flying pixels and never vote (default 0.5; 0 ignores the channel)")
+    p.add_argument("--temporal", type=_frames_radius, default=0, metavar="N",
+                   help="pool each ToF sample with the same sensor pixel in up to N frames before and after (the "
+                        "plate's neighbours on disk, by frame number) where the depths agree within the noise: a "
+                        "quieter depth and a steadier key on static or slow shots, what moves keeps its own frame's "
+                        "sample (default 0: off)")
+    p.add_argument("--temporal-tolerance", type=_positive, default=3.0, metavar="K",
+                   help="the agreement gate of --temporal, in standard deviations of the difference of two samples "
+                        "(default 3)")
     p.add_argument("--near", type=_metres, metavar="M", help="near end of the key in metres")
     p.add_argument("--far", type=_metres, metavar="M", help="far end of the key in metres")
     p.add_argument("--softness", type=_metres, default=0.0, metavar="M", help="key falloff in metres (default 0: hard)")

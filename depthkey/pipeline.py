@@ -17,11 +17,13 @@ from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
-           "output_paths"]
+           "output_paths", "temporal_neighbours"]
 
 
 #: ``ProcessConfig.window`` values: the results' pixel window.
 WINDOWS = ("data", "display")
+#: The largest ``ProcessConfig.temporal`` radius (frames each side).
+MAX_TEMPORAL = 8
 
 
 @dataclass
@@ -72,6 +74,16 @@ class ProcessConfig:
         default 0.5) that lie between two surfaces are flying pixels and never vote, even where
         the geometry alone would take them for a slope (an edge blurred over two samples). 0
         ignores the channel.
+    temporal : int
+        Temporal pooling of the ToF on a sequence (:mod:`depthkey.temporal`): every ToF sample is
+        averaged with the same sensor pixel in up to ``temporal`` frames before and after (found
+        on disk by the plate's frame number, ``shot.1004.exr`` ... ``shot.1006.exr``) wherever
+        their depths agree within the noise, so a static or slow shot is quieter and its key's
+        edges stop chattering, and what moves keeps the current frame's sample. 0 (default):
+        off; at most 8. The result names the frames used in ``depthkey:temporalFrames``.
+    temporal_tolerance : float
+        The agreement gate of the pooling, in standard deviations of the difference of two
+        samples (default 3).
     method_params : dict
         Extra keyword arguments for the upscaler.
     """
@@ -90,6 +102,8 @@ class ProcessConfig:
     rgb_encoding: str = "linear-rec709"
     window: str = "data"
     min_confidence: float = 0.5
+    temporal: int = 0
+    temporal_tolerance: float = 3.0
     method_params: dict = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -103,6 +117,14 @@ class ProcessConfig:
         if (isinstance(self.min_confidence, bool) or not isinstance(self.min_confidence, (int, float))
                 or not 0.0 <= self.min_confidence <= 1.0):
             raise ParameterError(f"min_confidence: expected a number from 0 to 1, found {self.min_confidence!r}")
+        if (isinstance(self.temporal, bool) or not isinstance(self.temporal, (int, np.integer))
+                or not 0 <= self.temporal <= MAX_TEMPORAL):
+            raise ParameterError(f"temporal: expected a whole number of frames from 0 to {MAX_TEMPORAL}, "
+                                 f"found {self.temporal!r}")
+        if (isinstance(self.temporal_tolerance, bool) or not isinstance(self.temporal_tolerance, (int, float))
+                or not np.isfinite(self.temporal_tolerance) or self.temporal_tolerance <= 0):
+            raise ParameterError(f"temporal_tolerance: expected a number > 0 (standard deviations), "
+                                 f"found {self.temporal_tolerance!r}")
         if self.window not in WINDOWS:
             raise ParameterError(f"window: expected one of {', '.join(map(repr, WINDOWS))}, found {self.window!r}")
         if isinstance(self.layers, int) and self.layers < 2:
@@ -125,16 +147,27 @@ class FrameResult:
     confidence: np.ndarray | None = None
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     depth_layers: list = field(default_factory=list)
+    #: The temporal pooling of the ToF (``depthkey.temporal.TemporalPool``), None without.
+    temporal: object | None = None
 
 
 def _needs_labels(config: ProcessConfig) -> bool:
     return config.deep or (config.antialias and (config.near is not None or config.layers is not None))
 
 
-def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameResult:
-    """Register, upscale and key one plate (arrays in, arrays out)."""
+def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbours=None) -> FrameResult:
+    """Register, upscale and key one plate (arrays in, arrays out).
+
+    ``neighbours``: plates of the frames around this one (any order) for the temporal pooling
+    of the ToF (:mod:`depthkey.temporal`, gated by ``config.temporal_tolerance``); each must have
+    this plate's ToF raster. None or empty: no pooling (``config.temporal`` only says how many
+    frames :func:`process_file` looks for).
+    """
     config = config or ProcessConfig()
     config.validate()
+    pool = None
+    if neighbours:
+        plate, pool = _pooled(plate, list(neighbours), float(config.temporal_tolerance))
     # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
     # pre-image in the ToF raster; everything else works on the registered aligned grid
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
@@ -151,6 +184,8 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
             # the sensor's confidence (phasor coherence) flags mixed samples between two surfaces
             params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast),
                           confidence=reg.confidence, min_confidence=float(config.min_confidence))
+            if pool is not None:  # tolerances from the sensor's single-frame noise, not the pooled one's
+                params["sigma_rel"] = pool.sigma_rel
             params.update(config.method_params)
             depth, labels, confidence = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True,
                                                 return_confidence=True, **params)
@@ -179,7 +214,45 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None) -> FrameRes
         slices = depth_layers(plate.rgb, depth, alpha=plate.alpha, labels=labels if config.antialias else None, **spec)
         channels.update(layer_channels(slices))
     return FrameResult(depth=depth, key=key, registration=reg, labels=labels, confidence=confidence, layers=channels,
-                       depth_layers=slices)
+                       depth_layers=slices, temporal=pool)
+
+
+def _pooled(plate: Plate, neighbours: list[Plate], tolerance: float):
+    """The plate with its ToF depth (and confidence) pooled over the neighbour plates."""
+    import dataclasses
+
+    from .temporal import pool_frames
+
+    name = plate.path or "the plate"
+    for nb in neighbours:
+        if nb.depth.shape != plate.depth.shape:
+            h, w = plate.depth.shape
+            raise PlateError(f"{nb.path or 'a neighbour plate'}: its ToF raster is {nb.depth.shape[1]}x{nb.depth.shape[0]}, "
+                             f"{name}'s is {w}x{h}: temporal pooling needs one sensor raster")
+    pool = pool_frames(plate.depth, [nb.depth for nb in neighbours], confidence=plate.confidence,
+                       neighbour_confidences=[nb.confidence for nb in neighbours], tolerance=tolerance)
+    return dataclasses.replace(plate, depth=pool.depth, confidence=pool.confidence), pool
+
+
+def temporal_neighbours(plate_path: str | os.PathLike, radius: int) -> list[tuple[int, str]]:
+    """The frames around a plate, on disk, for the temporal pooling: ``(frame, path)`` of the
+    files named as ``plate_path`` with the frame number (the digits before the extension, the
+    padding kept) up to ``radius`` below and above, nearest first. Empty when the name has no
+    frame number or ``radius`` is 0."""
+    from . import frames as fr
+
+    parts = fr.split_numbered(os.fspath(plate_path))
+    if parts is None or radius <= 0:
+        return []
+    head, digits, ext = parts
+    pattern, f0 = head + "#" * len(digits) + ext, int(digits)
+    found = []
+    for k in range(1, int(radius) + 1):
+        for f in (f0 - k, f0 + k):
+            path = fr.expand(pattern, f)
+            if f >= 0 and os.path.isfile(path):
+                found.append((f, path))
+    return found
 
 
 #: Extensions of ``process_file``'s preview image (written by OpenCV, format from the name).
@@ -264,25 +337,31 @@ def process_file(
     calibration: str | os.PathLike | None = None,
     preview: str | os.PathLike | None = None,
     frame: int | None = None,
+    _read=None,
 ) -> dict[str, str]:
     """Read a plate, process it and write the result EXR (plus deep EXR / preview PNG on request).
 
     ``frame`` numbers the results when the plate's header has no frame number (a sequence run
-    passes the frame of the file name). Returns a dict of what was written
-    (``{'exr': path, 'deep': path, 'preview': path}``).
+    passes the frame of the file name). With ``config.temporal`` the plates of the frames around
+    it (:func:`temporal_neighbours`) are read too and pool the ToF. Returns a dict of what was
+    written (``{'exr': path, 'deep': path, 'preview': path}``).
     """
     from ._io import check_distinct
 
     config = config or ProcessConfig()
     config.validate()
     targets = output_paths(out_path, config)
+    around = temporal_neighbours(plate_path, config.temporal) if config.temporal else []
     # fail before the work, not after it: names, folders, and never an input overwritten
-    check_distinct(_checked_outputs(out_path, config, preview), _inputs([plate_path], calibration))
-    plate = read_plate(plate_path, calibration=calibration)
+    check_distinct(_checked_outputs(out_path, config, preview),
+                   _inputs([plate_path] + [path for _, path in around], calibration))
+    read = _read or (lambda path: read_plate(path, calibration=calibration))
+    plate = read(plate_path)
     if not all_finite(plate.rgb):  # name the file, not an array (CG renders can hold NaN pixels)
         raise PlateError(f"{plate_path}: its RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}; depthkey needs finite "
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
-    result = process_plate(plate, config)
+    neighbours = [read(path) for _, path in around]
+    result = process_plate(plate, config, neighbours=neighbours)
     rgb, layers = _encoded(plate.rgb, result.layers, config.rgb_encoding)
     plate_rgb, depth, key, labels, alpha = plate.rgb, result.depth, result.key, result.labels, plate.alpha
     origin, display = plate.origin, plate.display_window
@@ -306,6 +385,11 @@ def process_file(
     if config.near is not None:
         attrs["depthkey:keyNear"] = float(config.near)
         attrs["depthkey:keyFar"] = float(config.far)
+    if config.temporal:
+        # the frames whose ToF was pooled with this one's, and how many frames a sample averages
+        attrs["depthkey:temporalFrames"] = ",".join(str(f) for f, _ in sorted(around)) or "none"
+        if result.temporal is not None:
+            attrs["depthkey:temporalMeanFrames"] = round(result.temporal.mean_frames, 3)
     if result.depth_layers:
         attrs["depthkey:layers"] = ";".join(f"{ly.name}={ly.near:g}..{ly.far:g}" for ly in result.depth_layers)
     written = {
@@ -420,11 +504,25 @@ def process_sequence(
     config = config or ProcessConfig()
     config.validate()
     plan = sequence_plan(plate_pattern, out_pattern, config, frames=frames, calibration=calibration, preview=preview)
+    # temporal pooling: each plate is read once while it is in the window of the frames around
+    cache: dict[str, Plate] = {}
+
+    def read(path: str) -> Plate:
+        if path not in cache:
+            cache[path] = read_plate(path, calibration=calibration)
+        return cache[path]
+
     done = []
     for i, (f, plate, out, prev) in enumerate(plan):
         t0 = time.perf_counter()
+        if config.temporal:
+            keep = {os.fspath(plate)} | {p for _, p in temporal_neighbours(plate, config.temporal)}
+            for path in list(cache):
+                if path not in keep:
+                    del cache[path]
         try:
-            written = process_file(plate, out, config, calibration=calibration, preview=prev, frame=f)
+            written = process_file(plate, out, config, calibration=calibration, preview=prev, frame=f,
+                                   _read=read if config.temporal else None)
         except DepthKeyError as exc:  # the same kind of error, naming the frame
             try:
                 framed = type(exc)(f"frame {f}: {exc}")
