@@ -131,6 +131,11 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
                                   description="Superpixel upscaler: samples of the plate's ToF confidence channel below "
                                               "this that lie between two surfaces are flying pixels and never vote "
                                               "(0 ignores the channel)")
+    temporal: IntProperty(name="Temporal Frames", default=0, min=0, max=8,
+                          description="Pool each ToF sample with the same sensor pixel in up to this many frames "
+                                      "before and after (the plate's neighbours on disk) where the depths agree "
+                                      "within the noise: a steadier key on static or slow shots; what moves keeps "
+                                      "its own frame (0: off)")
     use_key: BoolProperty(name="Key", default=True, description="Also write a depth key pass (key.A)")
     near: FloatProperty(name="Near", default=1.2, min=0.0, description="Near end of the key (metres)", **LENGTH)
     far: FloatProperty(name="Far", default=2.05, min=0.0, description="Far end of the key (metres)", **LENGTH)
@@ -200,6 +205,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
             softness=self.softness,
             invert=self.invert,
             min_confidence=float(self.min_confidence),
+            temporal=int(self.temporal),
             window="display",  # Blender's compositor ignores EXR windows: overscan results framed for it
         )
 
@@ -316,6 +322,7 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         row = layout.row()
         row.active = self.method == "superpixel"
         row.prop(self, "min_confidence")
+        layout.prop(self, "temporal")
         layout.prop(self, "use_key")
         col = layout.column()
         col.active = self.use_key

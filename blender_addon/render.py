@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-confidence", type=float, default=0.5, metavar="C",
                    help="superpixel upscaler: ToF samples of the plate's confidence channel below C between two "
                         "surfaces never vote (default 0.5; 0 ignores the channel)")
+    p.add_argument("--temporal", type=int, default=0, metavar="N",
+                   help="pool each ToF sample with up to N frames before and after (the plates on disk) where the "
+                        "depths agree within the noise: a steadier key on static or slow shots (default 0: off)")
     p.add_argument("--near", type=float, metavar="M", help="depth key near (metres): sets the result's key and every DK Depth Key node")
     p.add_argument("--far", type=float, metavar="M", help="depth key far (metres)")
     p.add_argument("--softness", type=float, metavar="M", help="depth key softness (metres)")
@@ -107,7 +110,7 @@ def _config(dk, args):
     compositor ignores EXR windows, and would centre an overscan result's data window."""
     return dk.ProcessConfig(method=args.method, fast=args.fast, near=args.near, far=args.far,
                             softness=args.softness or 0.0, invert=args.invert, min_confidence=args.min_confidence,
-                            window="display")
+                            temporal=args.temporal, window="display")
 
 
 def _feed(bpy, scene, result: str, args) -> None:

@@ -325,3 +325,22 @@ def test_process_plate_passes_the_min_confidence(fresh, tmp_path):
         inp.close()
     assert not _in_between(got[0.5]).any()
     assert _in_between(got[0.0]).sum() > 100
+
+
+def test_process_plate_pools_the_tof_over_the_frames_around(fresh, tmp_path):
+    """Temporal Frames reaches the core: each frame of the sequence pools its ToF with the plates
+    around it on disk, and the result names them."""
+    import OpenImageIO as oiio
+    from test_temporal import _edge_frame
+
+    for i in range(3):
+        _edge_frame(tmp_path / f"shot.{1000 + i}.exr", 8, seed=i)
+    out = tmp_path / "out"
+    assert bpy.ops.depthkey.process_plate(filepath=str(tmp_path / "shot.1001.exr"), output_dir=str(out), temporal=1,
+                                          use_key=False, sequence=True, synchronous=True) == {"FINISHED"}
+    pooled = {}
+    for f in (1000, 1001, 1002):
+        inp = oiio.ImageInput.open(str(out / f"shot.depthkey.{f}.exr"))
+        pooled[f] = inp.spec().getattribute("depthkey:temporalFrames")
+        inp.close()
+    assert pooled == {1000: "1001", 1001: "1000,1002", 1002: "1001"}

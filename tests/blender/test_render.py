@@ -211,8 +211,13 @@ def test_render_frames_its_results_for_blender():
                                              "--near", "1.2", "--far", "2.05"])
     config = render._config(depthkey, args)
     assert config.window == "display" and (config.near, config.far) == (1.2, 2.05)
-    assert config.min_confidence == 0.5
+    assert config.min_confidence == 0.5 and config.temporal == 0
     config.validate()
+    args = render.build_parser().parse_args(["--plate", "p.####.exr", "--out", "o.####.exr", "--temporal", "2"])
+    assert render._config(depthkey, args).temporal == 2
+    args = render.build_parser().parse_args(["--plate", "p.####.exr", "--out", "o.####.exr", "--temporal", "9"])
+    with pytest.raises(depthkey.ParameterError, match="temporal: expected a whole number of frames from 0 to 8, found 9"):
+        render._config(depthkey, args).validate()
     args = render.build_parser().parse_args(["--plate", "p.####.exr", "--out", "o.####.exr", "--min-confidence", "1.5"])
     with pytest.raises(depthkey.ParameterError, match="min_confidence: expected a number from 0 to 1, found 1.5"):
         render._config(depthkey, args).validate()
