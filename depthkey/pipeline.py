@@ -77,7 +77,8 @@ class ProcessConfig:
     temporal : int
         Temporal pooling of the ToF on a sequence (:mod:`depthkey.temporal`): every ToF sample is
         averaged with the same sensor pixel in up to ``temporal`` frames before and after (found
-        on disk by the plate's frame number, ``shot.1004.exr`` ... ``shot.1006.exr``) wherever
+        on disk by the plate's frame number, ``shot.1004.exr`` ... ``shot.1006.exr``; when both
+        plates' headers carry a frame number, these must step as the names do) wherever
         their depths agree within the noise, so a static or slow shot is quieter and its key's
         edges stop chattering, and what moves keeps the current frame's sample. 0 (default):
         off; at most 8. The result names the frames used in ``depthkey:temporalFrames``.
@@ -360,7 +361,21 @@ def process_file(
     if not all_finite(plate.rgb):  # name the file, not an array (CG renders can hold NaN pixels)
         raise PlateError(f"{plate_path}: its RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}; depthkey needs finite "
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
-    neighbours = [read(path) for _, path in around]
+    neighbours = []
+    if around:
+        from .frames import split_numbered
+
+        f0 = int(split_numbered(os.fspath(plate_path))[1])
+        kept = []
+        for f, path in around:
+            nb = read(path)
+            # the header's frame numbers, when both plates have one, must step as the names do
+            # (shot_v002.exr is no frame after shot_v001.exr when both say frame 1001)
+            if plate.frame is not None and nb.frame is not None and nb.frame - plate.frame != f - f0:
+                continue
+            kept.append((f, path))
+            neighbours.append(nb)
+        around = kept
     result = process_plate(plate, config, neighbours=neighbours)
     rgb, layers = _encoded(plate.rgb, result.layers, config.rgb_encoding)
     plate_rgb, depth, key, labels, alpha = plate.rgb, result.depth, result.key, result.labels, plate.alpha

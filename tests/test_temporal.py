@@ -234,3 +234,22 @@ def test_process_plate_pools_and_keeps_the_frames_own_noise_for_the_tolerances(t
     np.testing.assert_array_equal(res.depth, want)
     assert process_plate(plates[1], cfg).temporal is None
     np.testing.assert_array_equal(plates[1].depth, read_plate(tmp_path / "s.1001.exr").depth)  # not modified
+
+
+def test_neighbours_whose_header_frames_do_not_step_are_left_out(tmp_path):
+    # version numbers are no frames: v1 and v3 around v2 all say frame 1001 in their headers
+    from depthkey import read_plate
+
+    for v in (1, 2, 3):
+        p = read_plate(_edge_frame(tmp_path / f"shot_v{v}.exr", 8, seed=v))
+        write_plate(tmp_path / f"shot_v{v}.exr", p.rgb, p.depth, frame=1001, rgb_half=False)
+    process_file(tmp_path / "shot_v2.exr", tmp_path / "out.exr", ProcessConfig(n_segments=144, temporal=1))
+    _, spec = _channel(tmp_path / "out.exr")
+    assert spec.getattribute("depthkey:temporalFrames") == "none"
+    # frames that say so are pooled
+    for f in (1000, 1001, 1002):
+        p = read_plate(_edge_frame(tmp_path / f"take.{f}.exr", 8, seed=f))
+        write_plate(tmp_path / f"take.{f}.exr", p.rgb, p.depth, frame=f, rgb_half=False)
+    process_file(tmp_path / "take.1001.exr", tmp_path / "out2.exr", ProcessConfig(n_segments=144, temporal=1))
+    _, spec = _channel(tmp_path / "out2.exr")
+    assert spec.getattribute("depthkey:temporalFrames") == "1000,1002"
