@@ -217,8 +217,12 @@ class DEPTHKEY_OT_process_plate(bpy.types.Operator):
         calibration = _blend_path(self.calibration) if self.calibration else None
         os.makedirs(plan[0][2].rsplit(os.sep, 1)[0], exist_ok=True)
 
+        # temporal pooling: each plate is read once while it is in the window of the frames around
+        window = dk.pipeline.PlateWindow(config.temporal, calibration=calibration) if config.temporal else None
+
         def task(plate, out):
-            return lambda: dk.process_file(plate, out, config, calibration=calibration)["exr"]
+            return lambda: dk.process_file(plate, out, config, calibration=calibration,
+                                           read=window.centred(plate) if window else None)["exr"]
 
         self._plan_done = plan
         self._job = jobs.Job([jobs.Task(f"frame {f}" if f is not None else os.path.basename(p), task(p, o)) for f, p, o in plan])

@@ -17,7 +17,7 @@ from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
-           "output_paths", "temporal_neighbours"]
+           "output_paths", "temporal_neighbours", "PlateWindow"]
 
 
 #: ``ProcessConfig.window`` values: the results' pixel window.
@@ -235,6 +235,34 @@ def _pooled(plate: Plate, neighbours: list[Plate], tolerance: float):
     return dataclasses.replace(plate, depth=pool.depth, confidence=pool.confidence), pool
 
 
+class PlateWindow:
+    """Plates of a sequence read once each while they are within ``radius`` frames of the frame
+    being processed (temporal pooling): ``window.centred(path)`` drops the plates outside the
+    window around ``path`` and returns the reader (``read(path) -> Plate``) for
+    :func:`process_file`."""
+
+    def __init__(self, radius: int, *, calibration: str | os.PathLike | None = None):
+        self.radius = int(radius)
+        self.calibration = calibration
+        self._plates: dict[str, Plate] = {}
+
+    def centred(self, plate_path: str | os.PathLike):
+        keep = {os.fspath(plate_path)} | {p for _, p in temporal_neighbours(plate_path, self.radius)}
+        for path in list(self._plates):
+            if path not in keep:
+                del self._plates[path]
+        return self.read
+
+    def read(self, path: str | os.PathLike) -> Plate:
+        path = os.fspath(path)
+        if path not in self._plates:
+            self._plates[path] = read_plate(path, calibration=self.calibration)
+        return self._plates[path]
+
+    def __len__(self) -> int:
+        return len(self._plates)
+
+
 def temporal_neighbours(plate_path: str | os.PathLike, radius: int) -> list[tuple[int, str]]:
     """The frames around a plate, on disk, for the temporal pooling: ``(frame, path)`` of the
     files named as ``plate_path`` with the frame number (the digits before the extension, the
@@ -338,13 +366,15 @@ def process_file(
     calibration: str | os.PathLike | None = None,
     preview: str | os.PathLike | None = None,
     frame: int | None = None,
-    _read=None,
+    read=None,
 ) -> dict[str, str]:
     """Read a plate, process it and write the result EXR (plus deep EXR / preview PNG on request).
 
     ``frame`` numbers the results when the plate's header has no frame number (a sequence run
     passes the frame of the file name). With ``config.temporal`` the plates of the frames around
-    it (:func:`temporal_neighbours`) are read too and pool the ToF. Returns a dict of what was
+    it (:func:`temporal_neighbours`) are read too and pool the ToF. ``read(path) -> Plate`` reads
+    the plate and its neighbours (default :func:`read_plate` with ``calibration``; a
+    :class:`PlateWindow` reads each plate of a sequence once). Returns a dict of what was
     written (``{'exr': path, 'deep': path, 'preview': path}``).
     """
     from ._io import check_distinct
@@ -356,7 +386,7 @@ def process_file(
     # fail before the work, not after it: names, folders, and never an input overwritten
     check_distinct(_checked_outputs(out_path, config, preview),
                    _inputs([plate_path] + [path for _, path in around], calibration))
-    read = _read or (lambda path: read_plate(path, calibration=calibration))
+    read = read or (lambda path: read_plate(path, calibration=calibration))
     plate = read(plate_path)
     if not all_finite(plate.rgb):  # name the file, not an array (CG renders can hold NaN pixels)
         raise PlateError(f"{plate_path}: its RGB has {describe_not_finite(plate.rgb, origin=plate.origin)}; depthkey needs finite "
@@ -519,25 +549,13 @@ def process_sequence(
     config = config or ProcessConfig()
     config.validate()
     plan = sequence_plan(plate_pattern, out_pattern, config, frames=frames, calibration=calibration, preview=preview)
-    # temporal pooling: each plate is read once while it is in the window of the frames around
-    cache: dict[str, Plate] = {}
-
-    def read(path: str) -> Plate:
-        if path not in cache:
-            cache[path] = read_plate(path, calibration=calibration)
-        return cache[path]
-
+    window = PlateWindow(config.temporal, calibration=calibration) if config.temporal else None
     done = []
     for i, (f, plate, out, prev) in enumerate(plan):
         t0 = time.perf_counter()
-        if config.temporal:
-            keep = {os.fspath(plate)} | {p for _, p in temporal_neighbours(plate, config.temporal)}
-            for path in list(cache):
-                if path not in keep:
-                    del cache[path]
         try:
             written = process_file(plate, out, config, calibration=calibration, preview=prev, frame=f,
-                                   _read=read if config.temporal else None)
+                                   read=window.centred(plate) if window else None)
         except DepthKeyError as exc:  # the same kind of error, naming the frame
             try:
                 framed = type(exc)(f"frame {f}: {exc}")

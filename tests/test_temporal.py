@@ -253,3 +253,16 @@ def test_neighbours_whose_header_frames_do_not_step_are_left_out(tmp_path):
     process_file(tmp_path / "take.1001.exr", tmp_path / "out2.exr", ProcessConfig(n_segments=144, temporal=1))
     _, spec = _channel(tmp_path / "out2.exr")
     assert spec.getattribute("depthkey:temporalFrames") == "1000,1002"
+
+
+def test_plate_window_reads_each_plate_once_while_it_is_near(tmp_path):
+    from depthkey.pipeline import PlateWindow
+
+    paths = [str(_edge_frame(tmp_path / f"shot.{1000 + i}.exr", 8, seed=i)) for i in range(4)]
+    window = PlateWindow(1)
+    read = window.centred(paths[1])
+    plates = [read(p) for p in paths[:3]]
+    assert len(window) == 3 and read(paths[0]) is plates[0]  # read once, then kept
+    read = window.centred(paths[2])  # 1000 is out of the window now
+    assert len(window) == 2 and read(paths[1]) is plates[1] and read(paths[2]) is plates[2]
+    assert read(paths[3]).depth.shape == plates[0].depth.shape and len(window) == 3
