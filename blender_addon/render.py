@@ -187,9 +187,12 @@ def run(args) -> int:
             scene.eevee.taa_render_samples = args.samples
     if args.percentage is not None:
         scene.render.resolution_percentage = args.percentage
+    # temporal pooling: each plate is read once while it is in the window of the frames around
+    window = dk.pipeline.PlateWindow(config.temporal, calibration=args.calibration) if config.temporal else None
     for f, plate, target in plan:
         t0 = time.time()
-        result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration)["exr"]
+        result = dk.process_file(plate, frames.result_path(args.plate, work, f), config, calibration=args.calibration,
+                                 read=window.centred(plate) if window else None)["exr"]
         _feed(bpy, scene, result, args)
         if f is not None:
             scene.frame_set(f)

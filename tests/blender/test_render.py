@@ -233,3 +233,24 @@ def test_render_refuses_a_bad_setting_before_any_work(composite_blend, tmp_path,
     err = capsys.readouterr().err
     assert "min_confidence: expected a number from 0 to 1, found 2.0" in err and "Traceback" not in err
     assert os.listdir(tmp_path) == []  # no work folder, no frame
+
+
+def test_render_pools_the_tof_over_the_plates_around(composite_blend, tmp_path):
+    """--temporal reaches the core: the processed plate of the rendered frame names the frames around
+    it whose ToF it pooled."""
+    import OpenImageIO as oiio
+
+    _, blend = composite_blend
+    from blender_addon import render
+
+    plate = depthkey.read_plate(SAMPLE)
+    for f in (1000, 1001, 1002):  # the sample's frame, numbered as a sequence (header and name)
+        depthkey.write_plate(tmp_path / f"studio.{f}.exr", plate.rgb, plate.depth, calib=plate.calib,
+                             confidence=plate.confidence, frame=f)
+    out = tmp_path / "out" / "render.####.exr"
+    code = render.main(["--scene", str(blend), "--plate", str(tmp_path / "studio.####.exr"), "--frames", "1001",
+                        "--out", str(out), "--percentage", "5", "--samples", "1", "--temporal", "1"])
+    assert code == 0
+    inp = oiio.ImageInput.open(str(tmp_path / "out" / "depthkey" / "studio.depthkey.1001.exr"))
+    assert inp.spec().getattribute("depthkey:temporalFrames") == "1000,1002"
+    inp.close()
