@@ -259,46 +259,29 @@ def _metres(text: str) -> float:
     return value
 
 
-def _share(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, found {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number from 0 to 1, found {text}")
-    return value
+def _bounded(parse, ok, what: str, bound: str | None = None):
+    """An argparse type: ``parse(text)`` must succeed ("expected <what>, found 'text'") and
+    ``ok(value)`` hold ("expected <bound, or what>, found text")."""
+
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, found {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {bound or what}, found {text}")
+        return value
+
+    return convert
 
 
-def _frames_radius(text: str) -> int:
-    from .pipeline import MAX_TEMPORAL
+#: The largest --temporal radius (depthkey.pipeline.MAX_TEMPORAL; a test checks they agree).
+MAX_TEMPORAL = 8
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number of frames from 0 to {MAX_TEMPORAL}, found {text!r}") from None
-    if not 0 <= value <= MAX_TEMPORAL:
-        raise argparse.ArgumentTypeError(f"expected a whole number of frames from 0 to {MAX_TEMPORAL}, found {value}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, found {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, found {text}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, found {value}")
-    return value
+_share = _bounded(float, lambda v: 0.0 <= v <= 1.0, "a number from 0 to 1")
+_frames_radius = _bounded(int, lambda v: 0 <= v <= MAX_TEMPORAL, f"a whole number of frames from 0 to {MAX_TEMPORAL}")
+_positive = _bounded(float, lambda v: 0.0 < v < float("inf"), "a number > 0")
+_count = _bounded(int, lambda v: v >= 1, "a whole number", "at least 1")
 
 
 def build_parser() -> argparse.ArgumentParser:

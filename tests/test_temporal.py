@@ -266,3 +266,9 @@ def test_plate_window_reads_each_plate_once_while_it_is_near(tmp_path):
     read = window.centred(paths[2])  # 1000 is out of the window now
     assert len(window) == 2 and read(paths[1]) is plates[1] and read(paths[2]) is plates[2]
     assert read(paths[3]).depth.shape == plates[0].depth.shape and len(window) == 3
+
+
+def test_the_cli_bounds_the_radius_as_the_config_does():
+    from depthkey import cli, pipeline
+
+    assert cli.MAX_TEMPORAL == pipeline.MAX_TEMPORAL
