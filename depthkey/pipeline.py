@@ -11,7 +11,7 @@ import numpy as np
 from .calib import sidecar_path
 from ._finite import all_finite, describe_not_finite
 from .color import chromaticities
-from .errors import ParameterError, PlateError
+from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .register import REGISTER_BASES, Registration, register_depth
@@ -263,6 +263,14 @@ class PlateWindow:
         return len(self._plates)
 
 
+def _prefixed(exc, prefix: str):
+    """The same kind of error as ``exc``, its message prefixed ``"<prefix>: "``."""
+    try:
+        return type(exc)(f"{prefix}: {exc}")
+    except Exception:  # noqa: BLE001 - an error class that takes other arguments
+        return DepthKeyError(f"{prefix}: {exc}")
+
+
 def temporal_neighbours(plate_path: str | os.PathLike, radius: int) -> list[tuple[int, str]]:
     """The frames around a plate, on disk, for the temporal pooling: ``(frame, path)`` of the
     files named as ``plate_path`` with the frame number (the digits before the extension, the
@@ -398,7 +406,10 @@ def process_file(
         f0 = int(split_numbered(os.fspath(plate_path))[1])
         kept = []
         for f, path in around:
-            nb = read(path)
+            try:
+                nb = read(path)
+            except DepthKeyError as exc:  # say why another frame's plate was read
+                raise _prefixed(exc, f"frame {f}, read to pool the ToF (temporal={config.temporal})") from exc
             # the header's frame numbers, when both plates have one, must step as the names do
             # (shot_v002.exr is no frame after shot_v001.exr when both say frame 1001)
             if plate.frame is not None and nb.frame is not None and nb.frame - plate.frame != f - f0:
@@ -544,8 +555,6 @@ def process_sequence(
     """
     import time
 
-    from .errors import DepthKeyError
-
     config = config or ProcessConfig()
     config.validate()
     plan = sequence_plan(plate_pattern, out_pattern, config, frames=frames, calibration=calibration, preview=preview)
@@ -557,11 +566,7 @@ def process_sequence(
             written = process_file(plate, out, config, calibration=calibration, preview=prev, frame=f,
                                    read=window.centred(plate) if window else None)
         except DepthKeyError as exc:  # the same kind of error, naming the frame
-            try:
-                framed = type(exc)(f"frame {f}: {exc}")
-            except Exception:  # noqa: BLE001 - an error class that takes other arguments
-                framed = DepthKeyError(f"frame {f}: {exc}")
-            raise framed from exc
+            raise _prefixed(exc, f"frame {f}") from exc
         done.append(written)
         if progress is not None:
             progress(f, i, len(plan), written, time.perf_counter() - t0)

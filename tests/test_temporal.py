@@ -272,3 +272,14 @@ def test_the_cli_bounds_the_radius_as_the_config_does():
     from depthkey import cli, pipeline
 
     assert cli.MAX_TEMPORAL == pipeline.MAX_TEMPORAL
+
+
+def test_a_broken_neighbour_is_named_with_why_it_was_read(tmp_path):
+    for i in range(3):
+        _edge_frame(tmp_path / f"shot.{1000 + i}.exr", 8, seed=i)
+    data = (tmp_path / "shot.1002.exr").read_bytes()
+    (tmp_path / "shot.1002.exr").write_bytes(data[: len(data) // 2])
+    with pytest.raises(PlateError, match=r"^frame 1002, read to pool the ToF \(temporal=1\): .*shot\.1002\.exr: "):
+        process_file(tmp_path / "shot.1001.exr", tmp_path / "out.exr", ProcessConfig(n_segments=144, temporal=1))
+    assert not (tmp_path / "out.exr").exists()
+    process_file(tmp_path / "shot.1001.exr", tmp_path / "out.exr", ProcessConfig(n_segments=144))  # without: fine
