@@ -29,6 +29,7 @@ from .upscale import UPSCALE_METHODS, upscale
 from .upscale.superpixel import PAPER as SUPERPIXEL_PAPER
 from .upscale.superpixel import PREVIEW as SUPERPIXEL_PREVIEW
 from .facets import facet_superpixels, flying_pixels
+from . import temporal  # depthkey.temporal.pool_frames: the ToF pooled over frames
 
 __all__ = [
     "__version__",

@@ -283,3 +283,9 @@ def test_a_broken_neighbour_is_named_with_why_it_was_read(tmp_path):
         process_file(tmp_path / "shot.1001.exr", tmp_path / "out.exr", ProcessConfig(n_segments=144, temporal=1))
     assert not (tmp_path / "out.exr").exists()
     process_file(tmp_path / "shot.1001.exr", tmp_path / "out.exr", ProcessConfig(n_segments=144))  # without: fine
+
+
+def test_the_pooling_is_reachable_from_the_package():
+    r = subprocess.run([sys.executable, "-c", "import depthkey; print(depthkey.temporal.pool_frames.__name__)"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == "pool_frames", r.stderr
