@@ -14,6 +14,7 @@ from .color import chromaticities
 from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
+from .frames import split_numbered
 from .register import REGISTER_BASES, Registration, register_depth
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
@@ -239,24 +240,43 @@ class PlateWindow:
     """Plates of a sequence read once each while they are within ``radius`` frames of the frame
     being processed (temporal pooling): ``window.centred(path)`` drops the plates outside the
     window around ``path`` and returns the reader (``read(path) -> Plate``) for
-    :func:`process_file`."""
+    :func:`process_file`.
+
+    The frames before the centre are only neighbours from then on (a sequence runs forward), so
+    only their ToF is kept (depth, confidence, frame number): the window holds the centre and the
+    frames ahead whole, and ``radius`` ToF rasters behind. A trimmed plate asked for as a centre
+    again is read again."""
 
     def __init__(self, radius: int, *, calibration: str | os.PathLike | None = None):
         self.radius = int(radius)
         self.calibration = calibration
         self._plates: dict[str, Plate] = {}
+        self._trimmed: set[str] = set()
+        self._centre: str | None = None
 
     def centred(self, plate_path: str | os.PathLike):
-        keep = {os.fspath(plate_path)} | {p for _, p in temporal_neighbours(plate_path, self.radius)}
+        import dataclasses
+
+        self._centre = centre = os.fspath(plate_path)
+        around = temporal_neighbours(centre, self.radius)
+        keep = {centre} | {p for _, p in around}
         for path in list(self._plates):
             if path not in keep:
                 del self._plates[path]
+                self._trimmed.discard(path)
+        f0 = int(split_numbered(centre)[1]) if around else None
+        for f, path in around:
+            if f < f0 and path in self._plates and path not in self._trimmed:
+                self._plates[path] = dataclasses.replace(self._plates[path], rgb=np.zeros((0, 0, 3), np.float32),
+                                                         alpha=None, amplitude=None, ground_truth={})
+                self._trimmed.add(path)
         return self.read
 
     def read(self, path: str | os.PathLike) -> Plate:
         path = os.fspath(path)
-        if path not in self._plates:
+        if path not in self._plates or (path == self._centre and path in self._trimmed):
             self._plates[path] = read_plate(path, calibration=self.calibration)
+            self._trimmed.discard(path)
         return self._plates[path]
 
     def __len__(self) -> int:
@@ -401,8 +421,6 @@ def process_file(
                          "RGB (remove them first, e.g. with a NaN-killing pass)")
     neighbours = []
     if around:
-        from .frames import split_numbered
-
         f0 = int(split_numbered(os.fspath(plate_path))[1])
         kept = []
         for f, path in around:

@@ -264,8 +264,14 @@ def test_plate_window_reads_each_plate_once_while_it_is_near(tmp_path):
     plates = [read(p) for p in paths[:3]]
     assert len(window) == 3 and read(paths[0]) is plates[0]  # read once, then kept
     read = window.centred(paths[2])  # 1000 is out of the window now
-    assert len(window) == 2 and read(paths[1]) is plates[1] and read(paths[2]) is plates[2]
+    assert len(window) == 2 and read(paths[2]) is plates[2]
+    # 1001 is behind the centre: only a neighbour from now on, its ToF kept, its RGB let go
+    behind = read(paths[1])
+    np.testing.assert_array_equal(behind.depth, plates[1].depth)
+    assert behind.rgb.size == 0 and behind.path == plates[1].path and behind.frame == plates[1].frame
     assert read(paths[3]).depth.shape == plates[0].depth.shape and len(window) == 3
+    read = window.centred(paths[1])  # asked for as a centre again: read whole again
+    assert read(paths[1]).rgb.shape == plates[1].rgb.shape
 
 
 def test_the_cli_bounds_the_radius_as_the_config_does():
