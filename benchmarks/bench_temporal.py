@@ -95,9 +95,9 @@ def middlebury_sequence(data_dir: str, scene: str, n: int, factor: int = 8, seed
     return frames
 
 
-def run(frames, radius: int, *, keyed: bool):
-    """Per-frame results of the frames that have ``radius`` neighbours each side (the same
-    middle frames for every radius)."""
+def run(frames, radius: int, *, rmax: int, keyed: bool):
+    """Per-frame results of the middle frames, those with ``rmax`` (the largest radius)
+    neighbours each side: the same frames for every radius."""
     from depthkey import bench
     from depthkey.key import key_depth
     from depthkey.metrics import flying_pixel_rate, rmse
@@ -105,8 +105,7 @@ def run(frames, radius: int, *, keyed: bool):
     from depthkey.upscale import upscale
 
     out = {"depth": [], "key": [], "kerr": [], "smooth": [], "nadec": [], "orphan": [], "pooled": [], "ms": []}
-    R = RMAX
-    for t in range(R, len(frames) - R):
+    for t in range(rmax, len(frames) - rmax):
         s = frames[t]
         nb = [frames[u] for u in range(t - radius, t + radius + 1) if u != t]
         t0 = time.perf_counter()
@@ -147,19 +146,15 @@ def summarise(res, frames, *, static: bool, keyed: bool):
     return row
 
 
-RMAX = 3
-
-
 def main(argv=None) -> int:
-    global RMAX
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=7, help="frames evaluated per sequence (default 7)")
     ap.add_argument("--radii", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--data", default=str(REPO.parent / "shared" / "data"), help="folder with the Middlebury data")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     args = ap.parse_args(argv)
-    RMAX = max(args.radii)
-    n = args.frames + 2 * RMAX
+    rmax = max(args.radii)
+    n = args.frames + 2 * rmax
     t_start = time.time()
     load0 = os.getloadavg()
 
@@ -183,7 +178,7 @@ def main(argv=None) -> int:
     for name, frames, static, keyed in sequences:
         for r in args.radii:
             log(f"{name}: radius {r}")
-            table[(name, r)] = summarise(run(frames, r, keyed=keyed), frames, static=static, keyed=keyed)
+            table[(name, r)] = summarise(run(frames, r, rmax=rmax, keyed=keyed), frames, static=static, keyed=keyed)
 
     # ---- markdown
     def f(v, d=2):
@@ -210,7 +205,7 @@ def main(argv=None) -> int:
                       f"{f(row.get('tstd'))} | {row['smooth']:.2f} | {row['nadec']:.3f} | {row['orphan']:.2f} | {row['ms']:.1f} |")
     st0, st1 = table[("sample plate, static", 0)], table[("sample plate, static", 1)]
     pan0, pan1 = table[("sample plate, pan 12 px a frame", 0)], table[("sample plate, pan 12 px a frame", 1)]
-    mid = [(name, table[(name, 0)], table[(name, 1)]) for name, _, static, _ in sequences if not name.startswith("sample")]
+    mid = [(name, table[(name, 0)], table[(name, 1)]) for name, *_ in sequences if not name.startswith("sample")]
     md += [
         "",
         f"On the static sample plate, radius 1 (three frames) cuts the key's chatter from {st0['flips']:.3f} % to "

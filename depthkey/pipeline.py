@@ -14,7 +14,7 @@ from .color import chromaticities
 from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
-from .frames import split_numbered
+from .frames import expand, split_numbered
 from .register import REGISTER_BASES, Registration, register_depth
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
@@ -296,9 +296,7 @@ def temporal_neighbours(plate_path: str | os.PathLike, radius: int) -> list[tupl
     files named as ``plate_path`` with the frame number (the digits before the extension, the
     padding kept) up to ``radius`` below and above, nearest first. Empty when the name has no
     frame number or ``radius`` is 0."""
-    from . import frames as fr
-
-    parts = fr.split_numbered(os.fspath(plate_path))
+    parts = split_numbered(os.fspath(plate_path))
     if parts is None or radius <= 0:
         return []
     head, digits, ext = parts
@@ -306,7 +304,7 @@ def temporal_neighbours(plate_path: str | os.PathLike, radius: int) -> list[tupl
     found = []
     for k in range(1, int(radius) + 1):
         for f in (f0 - k, f0 + k):
-            path = fr.expand(pattern, f)
+            path = expand(pattern, f)
             if f >= 0 and os.path.isfile(path):
                 found.append((f, path))
     return found
