@@ -251,7 +251,6 @@ class PlateWindow:
         self.radius = int(radius)
         self.calibration = calibration
         self._plates: dict[str, Plate] = {}
-        self._trimmed: set[str] = set()
         self._centre: str | None = None
 
     def centred(self, plate_path: str | os.PathLike):
@@ -263,21 +262,19 @@ class PlateWindow:
         for path in list(self._plates):
             if path not in keep:
                 del self._plates[path]
-                self._trimmed.discard(path)
         f0 = int(split_numbered(centre)[1]) if around else None
         for f, path in around:
-            if f < f0 and path in self._plates and path not in self._trimmed:
+            if f < f0 and path in self._plates and self._plates[path].rgb.size:
                 self._plates[path] = dataclasses.replace(self._plates[path], rgb=np.zeros((0, 0, 3), np.float32),
                                                          alpha=None, amplitude=None, ground_truth={})
-                self._trimmed.add(path)
         return self.read
 
     def read(self, path: str | os.PathLike) -> Plate:
         path = os.fspath(path)
-        if path not in self._plates or (path == self._centre and path in self._trimmed):
-            self._plates[path] = read_plate(path, calibration=self.calibration)
-            self._trimmed.discard(path)
-        return self._plates[path]
+        plate = self._plates.get(path)
+        if plate is None or (path == self._centre and not plate.rgb.size):  # a trimmed plate has no RGB
+            plate = self._plates[path] = read_plate(path, calibration=self.calibration)
+        return plate
 
     def __len__(self) -> int:
         return len(self._plates)
