@@ -5,10 +5,11 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * every comparison upscaler of :data:`depthkey.upscale.UPSCALE_METHODS`;
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
-      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``);
+      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``, ``+thin``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
-      ``ambiguous="split"``) and ``preview`` (``preview=True``); every superpixel row gets the
+      ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
+      correction) and ``preview`` (``preview=True``); every superpixel row gets the
       ToF's confidence, as the pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
@@ -76,7 +77,9 @@ VARIANTS = {
     "+graph": dict(PAPER, surface="graph"),
     "+split": dict(PAPER, ambiguous="split"),
     "+edges": dict(PAPER, refine_edges=2),
+    "+thin": dict(PAPER, thin=True),
     "default": {},
+    "default-thin": dict(thin=False),
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
@@ -225,9 +228,9 @@ def sites_text(fl, rows, names):
         "regions whose colour matches the other side (the blob of a third surface, dark corners). "
         f"The orphans are not spread evenly: `{worst}` holds {100 * max(orph):.2f} % of its edge band, "
         f"{100 * max(orph) / max(sum(orph), 1e-12):.0f} % of the scenes' sum; on the sample plate they are the "
-        "backdrop behind the hair strands (ToF samples pulled forward beyond the 5 cm tolerance by strands a few "
-        "pixels wide, with no clean sample nearby) and the gaps between the hand's sticks, where every ToF sample "
-        "mixes stick and backdrop."
+        "gaps between the hand's sticks, where every ToF sample mixes stick and backdrop, and what the thin-structure "
+        "correction (`thin=True`) leaves of the backdrop behind the hair strands: patches next to the head and "
+        "between strands where the samples' pull is too even for the regression to see (compare `default-thin`)."
     )
 
 
@@ -514,7 +517,7 @@ def main(argv=None) -> int:
         extra = resimulate(primary, args.seeds)
         seed_names = [s.name for s in extra]
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
-                              {k: VARIANTS[k] for k in ("paper", "default", "default+split", "preview")})
+                              {k: VARIANTS[k] for k in ("paper", "default", "default-thin", "default+split", "preview")})
 
     log("speed")
     from depthkey.bench import load_sample
@@ -613,9 +616,10 @@ def main(argv=None) -> int:
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
         "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
         "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
-        "pixel-level edge refinement (`refine_edges=2`); "
+        "pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
-        "more, so not at this count), and `default+split` adds the split. Every superpixel row but `paper` gets the "
+        "more, so not at this count), `default+split` adds the split and `default-thin` leaves out the thin-structure "
+        "correction. Every superpixel row but `paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
         "a plate's: samples below 0.5 between two surfaces are flying. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
@@ -634,7 +638,8 @@ def main(argv=None) -> int:
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise:", "",
-               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default+split": 0, "preview": 0}), ""]
+               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default-thin": 0, "default+split": 0,
+                                                      "preview": 0}), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",

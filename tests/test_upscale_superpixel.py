@@ -449,3 +449,80 @@ def test_sigma_rel_sets_the_tolerances():
     for bad in (0, -0.01, "x"):
         with pytest.raises(ParameterError, match="sigma_rel"):
             upscale(rgb, z, method="superpixel", sigma_rel=bad)
+
+
+def _strands(n=16, seed=0, strand_z=2.0, far=3.0):
+    """A flat backdrop at ``far`` with ``n`` 1-px dark strands at ``strand_z`` in front of its
+    left part (x < 300): thinner than a ToF pixel (12 px), never a superpixel of their own."""
+    import cv2
+
+    H, W = 216, 384
+    rng = np.random.default_rng(seed)
+    rgb = np.full((H, W, 3), 0.3, np.float32)
+    gt = np.full((H, W), far, np.float32)
+    mask = np.zeros((H, W), np.uint8)
+    for _ in range(n):
+        y0, slope = rng.uniform(10, 206), rng.uniform(-0.25, 0.25)
+        xs = np.arange(0, rng.uniform(0.6, 1.0) * 300)
+        pts = np.stack([xs, y0 + slope * xs + 4 * np.sin(xs / 25 + y0)], 1).astype(np.int32)
+        cv2.polylines(mask, [pts], False, 1, 1)
+    s = mask > 0
+    rgb[s] = 0.04
+    gt[s] = strand_z
+    cap = simulate_tof(gt, rgb, tof_size=(32, 18), seed=1, noise=0.01)
+    return rgb, cap, s
+
+
+def test_thin_structures_no_longer_pull_the_surface_behind_them():
+    """Strands cover 6-7 % of the left part: every ToF sample there mixes them in and reads
+    nearer than the backdrop. Without the correction the backdrop comes out 4 cm forward, 39 %
+    of it by more than 5 cm; with it, within 2 cm, and only a few % beyond 5 cm. The strands'
+    own pixels keep the backdrop's depth (no depth is invented for them)."""
+    rgb, cap, s = _strands()
+    left = np.zeros_like(s)
+    left[:, :240] = True
+    bg = ~s & left
+    off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, thin=False)
+    on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)  # the default
+    e_off, e_on = off[bg] - 3.0, on[bg] - 3.0
+    assert np.median(e_off) < -0.03 and np.mean(np.abs(e_off) > 0.05) > 0.3
+    assert abs(np.median(e_on)) < 0.02 and np.mean(np.abs(e_on) > 0.05) < 0.15
+    assert (on >= off - 1e-6).all()  # the surface is only ever pushed back, never pulled forward
+    assert np.abs(on[s] - 3.0).max() < np.abs(off[s] - 3.0).max() + 1e-6
+
+
+def test_thin_correction_leaves_texture_edges_and_the_preview_alone():
+    """Texture without depth of its own, a step edge and the preview: nothing moves."""
+    H, W = 216, 384
+    yy, xx = np.mgrid[0:H, 0:W]
+    rgb = (0.3 * (1 + 0.3 * np.sin(xx / 9.0 + 2 * np.sin(yy / 13.0))))[..., None] * np.ones(3, np.float32)
+    rgb = rgb.astype(np.float32)
+    rgb[::7] *= 0.3  # thin dark lines: marked, but on the surface itself
+    cap = simulate_tof(np.full((H, W), 3.0, np.float32), rgb, tof_size=(32, 18), seed=1)
+    np.testing.assert_array_equal(upscale(rgb, cap.depth, method="superpixel"),
+                                  upscale(rgb, cap.depth, method="superpixel", thin=False))
+    rgb, tof, _ = _offset_step(noise=0.01)
+    np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel"),
+                                  upscale(rgb, tof, method="superpixel", thin=False))
+    rgb, cap, _ = _strands()
+    fast = upscale(rgb, cap.depth, method="superpixel", preview=True)
+    np.testing.assert_array_equal(fast, upscale(rgb, cap.depth, method="superpixel", preview=True, thin=False))
+    for bad in (1, "yes", None.__class__):
+        with pytest.raises(ParameterError, match="thin"):
+            upscale(rgb, cap.depth, method="superpixel", thin=bad)
+    with pytest.raises(ParameterError, match="thin.*scale=1"):
+        upscale(rgb, cap.depth, method="superpixel", scale=2, thin=True)
+
+
+def test_thin_mask_marks_lines_not_areas():
+    from depthkey.upscale._thin import thin_mask
+
+    L = np.full((60, 80), 50.0, np.float32)
+    L[20, :] = 30.0  # a dark line, 1 px
+    L[:, 40] = 75.0  # a bright line, 1 px
+    L[35:55, 5:30] = 20.0  # a dark area, 20 px: wider than half a footprint (12 px)
+    m = thin_mask(L, 12.0)
+    assert m[20, :35].all() and m[20, 45:].all() and m[:, 40].all()
+    assert not m[38:52, 8:27].any()  # the area's inside
+    assert m.sum() < 60 + 80 + 4 * 25  # lines (and at most the area's corners)
+    assert not thin_mask(np.full((60, 80), 50.0, np.float32), 12.0).any()

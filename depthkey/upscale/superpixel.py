@@ -90,6 +90,20 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     only (``scale=1``; the preview leaves it out). On the benchmark: NADEC 4 % lower on the
     primary scenes and 5 % on the re-simulated ones, 4 % fewer wrong key pixels on the sample
     plate, about 10 ms a 1080p frame.
+``thin=True``
+    Structures thinner than a ToF pixel in front of a surface (hair strands, wires) are in no
+    superpixel of their own and fill no footprint, but every sample they cross mixes them in:
+    a whole region of the surface behind them reads nearer than it is (the sample plate's
+    backdrop behind the hair: 2.92 m for 3.0 m), and its superpixels have nothing else to
+    vote for. A thin-line detector on L* gives each sample's share of thin-structure pixels;
+    in 5 x 5 sample windows on one surface the measured depths are regressed on a plane plus
+    that share, and where the share pulls the samples forward significantly, the surface with
+    no structure in front is the fit's intercept (:mod:`depthkey.upscale._thin`). The
+    superpixels there move back by their samples' mean correction (superpixels next to a depth
+    edge, where no window is usable, take their same-surface neighbours'); the surfaces keep
+    their shape, nothing else moves. Full setting only (``scale=1``), about 13 ms a 1080p
+    frame. On the benchmark: the orphans of the primary scenes about halved (the sample plate's
+    from 14 % to 5 % of its edge band), NADEC and smooth RMSE unchanged.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -124,6 +138,7 @@ from depthkey._finite import all_finite, not_finite_bits as _not_finite
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
+from ._thin import thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
 __all__ = [
@@ -159,14 +174,15 @@ SPLIT_FOOTPRINTS = 4.0
 #: and flying pixels at 5 and 10 iterations agree within their noise), at half the time.
 ITERATIONS = {"slic": 5}
 
-PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0)
+PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
+             thin=False)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
 #: superpixel's own sample box only (no ring of support samples), no pixel-level edge
-#: refinement (it needs the full-resolution label map). Its NADEC against the full
-#: setting: ``benchmarks/results/superpixel_upscale.md``.
-PREVIEW = dict(scale=2, iterations=1, support=0, connected=False, refine_edges=0)
+#: refinement and no thin-structure correction (both need the full-resolution label map).
+#: Its NADEC against the full setting: ``benchmarks/results/superpixel_upscale.md``.
+PREVIEW = dict(scale=2, iterations=1, support=0, connected=False, refine_edges=0, thin=False)
 
 _OK, _BIMODAL, _NOVOTE = 0, 1, 2
 _MIN_TOL = 0.002  # metres: the smallest noise tolerance
@@ -1802,6 +1818,7 @@ def superpixel(
     graph_tolerance: float = 2.0,
     graph_iterations: int = 2,
     refine_edges: int | None = None,
+    thin: bool | None = None,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -1890,10 +1907,15 @@ def superpixel(
     refine_edges : int, optional
         Passes of the pixel-level edge refinement (module notes), 0 = off, at most 8. Default
         2, and 0 with ``preview`` or ``scale > 1`` (it needs ``scale=1``).
+    thin : bool, optional
+        De-bias the surfaces behind structures thinner than a ToF pixel (hair, wires; module
+        notes, :mod:`depthkey.upscale._thin`). Default True, and False with ``preview`` or
+        ``scale > 1`` (it needs ``scale=1``).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
-        without the connectivity step, no support ring, no edge refinement), unless
-        ``scale`` / ``iterations`` / ``support`` / ``connected`` / ``refine_edges`` are given.
+        without the connectivity step, no support ring, no edge refinement, no thin-structure
+        correction), unless ``scale`` / ``iterations`` / ``support`` / ``connected`` /
+        ``refine_edges`` / ``thin`` are given.
     scale : int, optional
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     connected : bool, optional
@@ -1971,6 +1993,11 @@ def superpixel(
     if refine_edges and scale > 1:
         raise ParameterError(f"refine_edges: the pixel-level edge refinement needs scale=1, found scale={scale} "
                              "(set refine_edges=0)")
+    if thin is None:
+        thin = PREVIEW["thin"] if preview else scale == 1
+    thin = _bool("thin", thin)
+    if thin and scale > 1:
+        raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
     if iterations is None and preview:
         iterations = PREVIEW["iterations"]
@@ -2010,7 +2037,7 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0
+    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -2108,6 +2135,15 @@ def superpixel(
         _split_bimodal(labels, pbox, count, which, nb, n_nb, status, model, share2, m2, mlab, lab_img,
                        xl, yl, spatial_w, vote, ix, iy, sxp, syp, k_sigma, ws, sxf, syf, out, conf,
                        return_confidence)
+
+    if thin:
+        shifts = thin_shifts(out, labels, lab_img[..., 0], depth, sigma_rel, np.where(count > 0, model[:, 0], np.nan),
+                             count, pbox, (nb, n_nb))
+        moved = shifts != 0.0
+        if moved.any():  # the surfaces follow (the edge refinement evaluates them)
+            model[moved, 0] += shifts[moved]
+            model[moved, 5] += shifts[moved]
+            model[moved, 6] += shifts[moved]
 
     if refine_edges:
         if given_labels:  # the caller's array: never modified
