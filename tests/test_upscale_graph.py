@@ -11,7 +11,7 @@ def label_neighbours(labels):
     labels = np.ascontiguousarray(labels, dtype=np.int32)
     H, W = labels.shape
     out = _raster_stats(labels, int(labels.max()) + 1, np.zeros((H, W, 3), np.float32),
-                        np.arange(W), np.arange(H), False, True, 32, 2)
+                        np.arange(W), np.arange(H), False, True, 32, 2, np.zeros((1, 1), np.uint8))
     return out[4], out[5]
 
 

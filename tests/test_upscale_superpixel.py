@@ -350,8 +350,12 @@ def test_raster_stats_match_brute_force():
     H, W = labels.shape
     n = int(labels.max()) + 1
     lab_img = rng.random((H, W, 3)).astype(np.float32)
+    lab_img[..., 0] *= 100.0
+    l8 = np.zeros((H, W), np.uint8)
     count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
-        labels, n, lab_img, np.arange(W), np.arange(H), True, True, 32, 2)
+        labels, n, lab_img, np.arange(W), np.arange(H), True, True, 32, 2, l8)
+    # the 8-bit L* of the thin-structure detector, written on the way
+    np.testing.assert_array_equal(l8, np.clip(np.floor(lab_img[..., 0] * np.float32(2.55) + np.float32(0.5)), 0, 255))
     yy, xx = np.mgrid[:H, :W]
     pairs = set()
     for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1], labels[1:])):
@@ -383,7 +387,8 @@ def test_ensemble_tent_weights_sum_to_pixel_counts():
     labels = _random_labels(rng, H, W, 30)
     n = int(labels.max()) + 1
     count, _, pbox, _, _, _, runs = _raster_stats(
-        labels, n, np.zeros((1, 1, 3), np.float32), np.zeros(W, np.int64), np.zeros(H, np.int64), False, False, 1, 2)
+        labels, n, np.zeros((1, 1, 3), np.float32), np.zeros(W, np.int64), np.zeros(H, np.int64), False, False, 1, 2,
+        np.zeros((1, 1), np.uint8))
     sxp = (np.arange(W) + 0.5) * (w / W) - 0.5
     syp = (np.arange(H) + 0.5) * (h / H) - 0.5
     j0, i0 = np.floor(sxp).astype(np.int64), np.floor(syp).astype(np.int64)

@@ -72,7 +72,7 @@ def _structuring(footprint: float):
     import cv2
 
     se = max(3, int(round(footprint / 2.4)) | 1)
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (se, se))
+    return cv2.getStructuringElement(cv2.MORPH_RECT, (se, se))
 
 
 @njit(cache=True, parallel=True)
@@ -87,15 +87,15 @@ def _to_u8(lightness):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _threshold(black, white):  # pragma: no cover - numba
-    """Median + THIN_THRESHOLD robust stds of max(black, white) over every 4th pixel of every
-    4th row (a 256-bin histogram: the responses are 8-bit)."""
+def _threshold(resp):  # pragma: no cover - numba
+    """Median + THIN_THRESHOLD robust stds of the response over every 4th pixel of every 4th
+    row (a 256-bin histogram: the responses are 8-bit)."""
     hist = np.zeros(256, np.int64)
-    H, W = black.shape
+    H, W = resp.shape
     n = 0
     for y in range(0, H, 4):
         for x in range(0, W, 4):
-            hist[max(black[y, x], white[y, x])] += 1
+            hist[resp[y, x]] += 1
             n += 1
     half = (n + 1) // 2
     c = 0
@@ -118,32 +118,36 @@ def _threshold(black, white):  # pragma: no cover - numba
     return med + THIN_THRESHOLD * 1.4826 * max(mad, 0.5)
 
 
-def _hats(lightness: np.ndarray, footprint: float):
+def _response(lightness: np.ndarray, footprint: float):
+    """max(black-hat, white-hat) of L* at 8 bits (``lightness``: L* as float, or already
+    quantised as uint8 ``L* * 2.55``), and its threshold."""
     import cv2
 
     ker = _structuring(footprint)
-    l8 = _to_u8(lightness if lightness.dtype == np.float32 else lightness.astype(np.float32))
-    black = cv2.morphologyEx(l8, cv2.MORPH_BLACKHAT, ker)
-    white = cv2.morphologyEx(l8, cv2.MORPH_TOPHAT, ker)
-    return black, white, _threshold(black, white)
+    if lightness.dtype == np.uint8:
+        l8 = np.ascontiguousarray(lightness)
+    else:
+        l8 = _to_u8(lightness if lightness.dtype == np.float32 else lightness.astype(np.float32))
+    resp = cv2.max(cv2.morphologyEx(l8, cv2.MORPH_BLACKHAT, ker), cv2.morphologyEx(l8, cv2.MORPH_TOPHAT, ker))
+    return resp, _threshold(resp)
 
 
 def thin_mask(lightness: np.ndarray, footprint: float) -> np.ndarray:
     """Pixels of structures thinner than half a ToF footprint: (H, W) bool.
 
     ``lightness`` is CIE L* (0..100), quantised to 8 bits (0.4 L* steps). A black-hat and a
-    white-hat (morphological closing / opening minus the image) with an elliptic structuring
+    white-hat (morphological closing / opening minus the image) with a square structuring
     element of ``footprint / 2.4`` pixels (odd, at least 3) respond to dark and bright lines
     narrower than it; a pixel is marked where either response exceeds the median response by
     :data:`THIN_THRESHOLD` robust standard deviations (1.4826 MAD, at least 0.5 L* steps, over
     every 4th pixel of every 4th row).
     """
-    black, white, thr = _hats(lightness, footprint)
-    return np.maximum(black, white) > thr
+    resp, thr = _response(lightness, footprint)
+    return resp > thr
 
 
 @njit(cache=True, parallel=True)
-def _footprints(out, black, white, thr, row0, col0):  # pragma: no cover - numba
+def _footprints(out, resp, thr, row0, col0):  # pragma: no cover - numba
     """Per ToF sample (nearest footprints: sample (i, j) holds the pixel rows
     ``row0[i]:row0[i+1]`` and columns ``col0[j]:col0[j+1]``): share of marked pixels (a
     response above the integer ``thr``), mean output over the unmarked ones, min / max
@@ -165,7 +169,7 @@ def _footprints(out, black, white, thr, row0, col0):  # pragma: no cover - numba
             for y in range(row0[i], row0[i + 1]):
                 for x in range(col0[j], col0[j + 1]):
                     z = out[y, x]
-                    m = np.int64(max(black[y, x], white[y, x]) > thr)  # branch-free: marks are noisy
+                    m = np.int64(resp[y, x] > thr)  # branch-free: marks are noisy
                     thin += m
                     cnt += 1
                     if z == z:
@@ -354,8 +358,8 @@ def thin_shifts(out, labels, lightness, depth, sigma_rel, z0, count, pbox, adjac
         The upscaler's painted depth, metres; the moved superpixels are shifted in place.
     labels : (H, W) int32
         Its superpixels, 0..n-1, at the output raster.
-    lightness : (H, W) float32
-        CIE L* of the frame.
+    lightness : (H, W) float32 or uint8
+        CIE L* of the frame, or L* quantised to 8 bits (``L* * 2.55``, rounded).
     depth : (h, w) float32
         The registered ToF depth, NaN = invalid (flying samples may be left in: windows at
         depth edges are never used).
@@ -377,12 +381,12 @@ def thin_shifts(out, labels, lightness, depth, sigma_rel, z0, count, pbox, adjac
     H, W = out.shape
     h, w = depth.shape
     n = count.size
-    black, white, thr = _hats(lightness, W / w)
+    resp, thr = _response(lightness, W / w)
     ix = np.minimum(((np.arange(W) + 0.5) * (w / W)).astype(np.int64), w - 1)
     iy = np.minimum(((np.arange(H) + 0.5) * (h / H)).astype(np.int64), h - 1)
     row0 = np.searchsorted(iy, np.arange(h + 1)).astype(np.int64)
     col0 = np.searchsorted(ix, np.arange(w + 1)).astype(np.int64)
-    share, zbar, zmin, zmax = _footprints(out, black, white, int(np.floor(thr)), row0, col0)
+    share, zbar, zmin, zmax = _footprints(out, resp, int(np.floor(thr)), row0, col0)
     delta, tested = _windows(depth.astype(np.float64), share, zbar, zmin, zmax, float(sigma_rel), THIN_WINDOW,
                              THIN_SIGMAS, THIN_TSTAT, 0.05)
     acc = delta != 0.0

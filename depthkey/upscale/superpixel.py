@@ -480,7 +480,7 @@ def _link(nb, n_nb, a, b, cap):
 
 
 @njit(cache=True, parallel=True)
-def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks):  # pragma: no cover - numba
+def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks, l8):  # pragma: no cover - numba
     """One pass over the label map: per label the pixel count, centroid (pixels, centres at
     +0.5), bounding box and mean L*a*b*, and (``adj``) up to ``cap`` distinct 4-adjacent labels.
 
@@ -489,6 +489,9 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks):  # p
     ``lab_img``. The adjacency lists are in the order of discovery: per row, the horizontal
     label changes left to right, then the vertical ones to the next row. Also returns the
     runs ``(run_x0, run_lab, row_beg, row_end)`` for the later passes (:func:`_runs_row`).
+    With ``use_lab``, ``lab_img`` at the label map's raster and ``l8`` of its shape (else
+    (1, 1)), also writes L* quantised to 8 bits (``L* * 2.55``, rounded) into ``l8``, for the
+    thin-structure detector: the pass reads the L* anyway.
     """
     H, W = labels.shape
     rows = (H + n_chunks - 1) // n_chunks
@@ -501,6 +504,7 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks):  # p
     for x in range(W):
         if xl[x] != x:
             ident = False
+    want_l8 = use_lab and ident and l8.shape[0] == H and l8.shape[1] == W and lab_img.shape[0] == H
     # the last pair linked from every label, horizontally and vertically: re-linking a pair
     # is a no-op (the lists only grow), so repeats along a boundary are skipped
     last = np.full((n_chunks, na, 2), -1, np.int32)
@@ -551,6 +555,10 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks):  # p
                             s0 += lrow[xx, 0]
                             s1 += lrow[xx, 1]
                             s2 += lrow[xx, 2]
+                        if want_l8:
+                            for xx in range(x, x1):
+                                v = lrow[xx, 0] * np.float32(2.55) + np.float32(0.5)
+                                l8[y, xx] = 0 if not v > 0 else (255 if v >= 255 else np.uint8(v))
                     else:
                         for xx in range(x, x1):
                             lx = xl[xx]
@@ -2097,8 +2105,9 @@ def superpixel(
         base_all = base_vote = np.zeros((1, 1), bool)
 
     # ---- the ensembles and the estimate per superpixel
+    l8 = np.empty((Hw, Ww) if thin and Hw == H and Ww == W else (1, 1), np.uint8)
     count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
-        labels, n, lab_img, xl, yl, need_colour, need_adj, _NB_CAP if need_adj else 1, 2)
+        labels, n, lab_img, xl, yl, need_colour, need_adj, _NB_CAP if need_adj else 1, 2, l8)
     mode = {"base": 0, "nearest": 1, "native": 2}[votes]
     e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox = _ensembles(
         runs, Ww, count, pbox, ix, iy, j0, tx, i0, ty, vote, allv, base, base_vote, base_all, mode)
@@ -2137,8 +2146,8 @@ def superpixel(
                        return_confidence)
 
     if thin:
-        shifts = thin_shifts(out, labels, lab_img[..., 0], depth, sigma_rel, np.where(count > 0, model[:, 0], np.nan),
-                             count, pbox, (nb, n_nb))
+        shifts = thin_shifts(out, labels, l8 if l8.shape == (H, W) else lab_img[..., 0], depth, sigma_rel,
+                             np.where(count > 0, model[:, 0], np.nan), count, pbox, (nb, n_nb))
         moved = shifts != 0.0
         if moved.any():  # the surfaces follow (the edge refinement evaluates them)
             model[moved, 0] += shifts[moved]
