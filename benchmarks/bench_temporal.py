@@ -222,12 +222,13 @@ def main(argv=None) -> int:
         "and the backdrop (colour alike there): the noise decides them, frame by frame. Pooling quiets the votes, so "
         "the decision holds. The upscaler's tolerances stay at the frame's own noise (`sigma_rel`): tightened to the "
         "pooled noise they split curved surfaces (moebius' NADEC rose from 0.47 to 1.3 % at radius 3 in a trial run). "
-        f"Not improved: the sample plate's orphans, {st0['orphan']:.1f} % alone and {st1['orphan']:.1f} % at radius 1 "
-        "on the static plate (its backdrop behind the hair strands, pulled forward by strands too thin for a "
-        "superpixel of their own, alike in every frame), and worse under the pan by a sample a frame "
-        f"({pan0['orphan']:.1f} to {pan1['orphan']:.1f} %): the orphans that pooling adds there (and the fewer it "
-        "removes) lie in the hair and on the prop's thin stand, thin structures whose mixed samples change a little "
-        "from frame to frame as they move, within the gate, so they are partly pooled.",
+        f"The sample plate's orphans: {st0['orphan']:.1f} % alone and {st1['orphan']:.1f} % at radius 1 on the static "
+        "plate (the gaps between the hand's sticks and what the upscaler's thin-structure correction leaves of the "
+        "backdrop behind the hair, alike in every frame), and "
+        + ("worse" if pan1["orphan"] > pan0["orphan"] else "not worse")
+        + f" under the pan by a sample a frame ({pan0['orphan']:.1f} to {pan1['orphan']:.1f} %): there the hair and "
+        "the prop's thin stand move, thin structures whose mixed samples change by less than the gate from frame to "
+        "frame, so they are partly pooled and the pull of the strands on the backdrop is smeared over the window.",
         "",
         "![temporal](temporal.png)",
         "",
