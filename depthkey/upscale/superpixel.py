@@ -101,9 +101,13 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     no structure in front is the fit's intercept (:mod:`depthkey.upscale._thin`). The
     superpixels there move back by their samples' mean correction (superpixels next to a depth
     edge, where no window is usable, take their same-surface neighbours'); the surfaces keep
-    their shape, nothing else moves. Full setting only (``scale=1``), about 13 ms a 1080p
-    frame. On the benchmark: the orphans of the primary scenes about halved (the sample plate's
-    from 14 % to 5 % of its edge band), NADEC and smooth RMSE unchanged.
+    their shape, nothing else moves. Full setting only (``scale=1``), about 10 ms a 1080p
+    frame. On the benchmark: the orphans of the primary scenes 2.74 -> 1.41 % (the sample
+    plate's 14.1 -> 4.7 % of its edge band), smooth RMSE and NADEC on Middlebury unchanged. The
+    sample plate's NADEC rises a little (0.52 -> 0.54 %; 0.43 -> 0.58 % on one re-simulated
+    capture): its hair strands count as the actor, and their pixels, which keep the backdrop's
+    depth, now lie at its 3.0 m instead of the mixed 2.9 m that fell inside the actor's
+    interval -- both wrong for a strand, only one counted.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
