@@ -531,3 +531,35 @@ def test_thin_mask_marks_lines_not_areas():
     assert not m[38:52, 8:27].any()  # the area's inside
     assert m.sum() < 60 + 80 + 4 * 25  # lines (and at most the area's corners)
     assert not thin_mask(np.full((60, 80), 50.0, np.float32), 12.0).any()
+
+
+def test_thin_window_regression_recovers_the_surface_behind():
+    """Noise-free samples of a slanted plane pulled forward by 0.5 m per unit share of thin
+    structure (noise 3 %: the window's 27 cm tolerance holds the pull and the slope): every centre with a full window gets back exactly the pull it suffered; pulled
+    back (structures behind: gaps) or with an edge in the window, nothing is corrected."""
+    from depthkey.upscale._thin import _spread, _windows
+
+    rng = np.random.default_rng(3)
+    h, w = 9, 11
+    yy, xx = np.mgrid[0:h, 0:w]
+    share = rng.uniform(0.0, 0.2, (h, w))
+    plane = 3.0 + 0.01 * xx - 0.005 * yy
+    z = plane - 0.5 * share
+    delta, tested = _windows(z, share, z, z, z, 0.03, 2, 3.0, 3.0, 0.05)
+    inner = (yy >= 2) & (yy < h - 2) & (xx >= 2) & (xx < w - 2)
+    np.testing.assert_allclose(delta[inner], 0.5 * share[inner], atol=1e-9)
+    assert tested[inner].all() and not tested[0, 0]  # a corner's window holds 9 samples, fewer than 10
+    z_back = plane + 0.5 * share  # the structures behind the surface: not this correction's case
+    d_back, _ = _windows(z_back, share, z_back, z_back, z_back, 0.03, 2, 3.0, 3.0, 0.05)
+    assert not d_back.any()
+    zmax = z.copy()
+    zmax[4, 9] = 4.0  # a nearer surface in one footprint: no window that holds it is used
+    d_edge, t_edge = _windows(z, share, z, z, zmax, 0.03, 2, 3.0, 3.0, 0.05)
+    assert not d_edge[2:7, 7:].any() and not t_edge[2:7, 7:].any() and d_edge[2:7, 2:5].all()
+    # an untested superpixel (2) next to tested ones on its surface takes their pixel-weighted
+    # shift; one on another surface (3) does not
+    nb = np.array([[1, 2, 0], [0, 2, 0], [0, 1, 3], [2, 0, 0]], np.int32)
+    n_nb = np.array([2, 2, 3, 1], np.int32)
+    shifts = _spread(np.array([0.04, 0.1, 0.0, 0.0]), np.array([True, True, False, False]),
+                     np.array([2.9, 2.9, 2.9, 1.5]), np.array([100.0, 300.0, 50.0, 50.0]), nb, n_nb, 0.01, 3.0, 2)
+    np.testing.assert_allclose(shifts, [0.04, 0.1, (100 * 0.04 + 300 * 0.1) / 400, 0.0])
