@@ -219,7 +219,9 @@ def _solve4(X, b, Xi):  # pragma: no cover - numba
 
 @njit(cache=True, parallel=True)
 def _windows(depth, share, zbar, zmin, zmax, sigma_rel, r, sigmas, tstat, min_ptp):  # pragma: no cover - numba
-    """Per sample: the accepted correction ``z0 - zbar`` of its window's regression, or 0."""
+    """Per sample: the accepted correction ``z0 - zbar`` of its window's regression, or 0, and
+    whether the window was usable (no depth edge, at least 10 valid samples): a usable window
+    whose share of thin structure does not vary by ``min_ptp`` is tested and gets 0."""
     h, w = depth.shape
     delta = np.zeros((h, w))
     tested = np.zeros((h, w), np.bool_)
@@ -244,7 +246,10 @@ def _windows(depth, share, zbar, zmin, zmax, sigma_rel, r, sigmas, tstat, min_pt
                         ok = False
                     fmin = min(fmin, share[y, x])
                     fmax = max(fmax, share[y, x])
-            if not ok or fmax - fmin < min_ptp:
+            if not ok:
+                continue
+            if fmax - fmin < min_ptp:  # usable, and no varying thin structure: no correction
+                tested[i, j] = True
                 continue
             X[:] = 0.0
             b[:] = 0.0
