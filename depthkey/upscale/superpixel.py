@@ -2109,7 +2109,7 @@ def superpixel(
         base_all = base_vote = np.zeros((1, 1), bool)
 
     # ---- the ensembles and the estimate per superpixel
-    l8 = np.empty((Hw, Ww) if thin and Hw == H and Ww == W else (1, 1), np.uint8)
+    l8 = np.zeros((Hw, Ww) if thin and Hw == H and Ww == W else (1, 1), np.uint8)
     count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
         labels, n, lab_img, xl, yl, need_colour, need_adj, _NB_CAP if need_adj else 1, 2, l8)
     mode = {"base": 0, "nearest": 1, "native": 2}[votes]
