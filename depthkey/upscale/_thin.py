@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["thin_mask", "thin_shifts"]
+__all__ = ["l8_of", "thin_mask", "thin_shifts"]
 
 #: Acceptance of a window's correction: ``|beta|`` in standard errors.
 THIN_TSTAT = 3.0
@@ -75,15 +75,32 @@ def _structuring(footprint: float):
     return cv2.getStructuringElement(cv2.MORPH_RECT, (se, se))
 
 
+@njit(cache=True, inline="always")
+def l8_of(lightness):  # pragma: no cover - numba
+    """L* (float32) quantised to 8 bits: ``L* * 2.55``, rounded, clipped to 0..255 (NaN: 0)."""
+    v = lightness * np.float32(2.55) + np.float32(0.5)
+    return np.uint8(0) if not v > 0 else (np.uint8(255) if v >= 255 else np.uint8(v))
+
+
 @njit(cache=True, parallel=True)
 def _to_u8(lightness):  # pragma: no cover - numba
     H, W = lightness.shape
     out = np.empty((H, W), np.uint8)
     for y in prange(H):
         for x in range(W):
-            v = lightness[y, x] * 2.55 + 0.5
-            out[y, x] = 0 if not v > 0.0 else (255 if v >= 255.0 else np.uint8(v))
+            out[y, x] = l8_of(lightness[y, x])
     return out
+
+
+@njit(cache=True, inline="always")
+def _hist_quantile(hist, rank):  # pragma: no cover - numba
+    """The smallest bin whose cumulative count reaches ``rank``."""
+    c = 0
+    for v in range(hist.size):
+        c += hist[v]
+        if c >= rank:
+            return v
+    return hist.size - 1
 
 
 @njit(cache=True)
@@ -98,23 +115,11 @@ def _threshold(resp):  # pragma: no cover - numba
             hist[resp[y, x]] += 1
             n += 1
     half = (n + 1) // 2
-    c = 0
-    med = 0
-    for v in range(256):
-        c += hist[v]
-        if c >= half:
-            med = v
-            break
+    med = _hist_quantile(hist, half)
     dev = np.zeros(256, np.int64)
     for v in range(256):
         dev[abs(v - med)] += hist[v]
-    c = 0
-    mad = 0
-    for v in range(256):
-        c += dev[v]
-        if c >= half:
-            mad = v
-            break
+    mad = _hist_quantile(dev, half)
     return med + THIN_THRESHOLD * 1.4826 * max(mad, 0.5)
 
 

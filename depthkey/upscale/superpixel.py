@@ -142,7 +142,7 @@ from depthkey._finite import all_finite, not_finite_bits as _not_finite
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from ._thin import thin_shifts
+from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
 __all__ = [
@@ -561,8 +561,7 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks, l8): 
                             s2 += lrow[xx, 2]
                         if want_l8:
                             for xx in range(x, x1):
-                                v = lrow[xx, 0] * np.float32(2.55) + np.float32(0.5)
-                                l8[y, xx] = 0 if not v > 0 else (255 if v >= 255 else np.uint8(v))
+                                l8[y, xx] = l8_of(lrow[xx, 0])
                     else:
                         for xx in range(x, x1):
                             lx = xl[xx]
@@ -2109,7 +2108,7 @@ def superpixel(
         base_all = base_vote = np.zeros((1, 1), bool)
 
     # ---- the ensembles and the estimate per superpixel
-    l8 = np.zeros((Hw, Ww) if thin and Hw == H and Ww == W else (1, 1), np.uint8)
+    l8 = np.zeros((H, W) if thin else (1, 1), np.uint8)  # thin needs scale=1: the work raster is the output's
     count, cen, pbox, mlab, nb, n_nb, runs = _raster_stats(
         labels, n, lab_img, xl, yl, need_colour, need_adj, _NB_CAP if need_adj else 1, 2, l8)
     mode = {"base": 0, "nearest": 1, "native": 2}[votes]
@@ -2150,8 +2149,8 @@ def superpixel(
                        return_confidence)
 
     if thin:
-        shifts = thin_shifts(out, labels, l8 if l8.shape == (H, W) else lab_img[..., 0], depth, sigma_rel,
-                             np.where(count > 0, model[:, 0], np.nan), count, pbox, (nb, n_nb))
+        shifts = thin_shifts(out, labels, l8, depth, sigma_rel, np.where(count > 0, model[:, 0], np.nan), count, pbox,
+                             (nb, n_nb))
         moved = shifts != 0.0
         if moved.any():  # the surfaces follow (the edge refinement evaluates them)
             model[moved, 0] += shifts[moved]
