@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib
 
+from depthkey._parallel import own_chunking
 from depthkey.errors import MissingDependencyError, ParameterError
 
 __all__ = ["segment", "SUPERPIXEL_METHODS"]
@@ -60,6 +61,7 @@ SUPERPIXEL_METHODS = {
 }
 
 
+@own_chunking
 def segment(image, *, method: str = "slic", n_segments: int = 2000, compactness=None,
             seed: int = 0, **params):
     """Segment a scene-linear RGB image into superpixels.

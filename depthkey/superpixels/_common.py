@@ -34,6 +34,7 @@ import numpy as np
 from numba import prange
 
 from depthkey._finite import all_finite
+from depthkey._parallel import chunksize
 from depthkey.errors import ParameterError
 
 __all__ = [
@@ -660,14 +661,14 @@ def connectivity_in_place(labels, min_size, feat, is_prefix=False):
     n_labels = int(rlab.max()) + 1  # the caller guarantees labels >= 0
     uf = _merge_roots(offsets, rx0, rx1, comp, nc, min_size, feat, is_prefix)
     run_id, n = _keep_ids(uf, comp, nc, rlab, n_labels)
-    with numba.parallel_chunksize(0):
+    with chunksize(0):
         _paint_changed(offsets, rx0, rx1, rlab, run_id, labels)
     return n
 
 
 def _components(labels):
     """Runs and their 4-connected components: (offsets, rx0, rx1, comp, nc, rlab)."""
-    with numba.parallel_chunksize(0):  # static: a caller's chunk size is not for these
+    with chunksize(0):  # static: a caller's chunk size is not for these
         offsets, rx0, rx1, rlab = _row_runs(labels)
         comp, nc = _run_components(offsets, rx0, rx1, rlab)
     return offsets, rx0, rx1, comp, nc, rlab
@@ -678,7 +679,7 @@ def _enforce_connectivity_kernel(labels, min_size, feat, out, is_prefix=False):
     ``is_prefix`` (H, W + 1, C) per-row prefix sums of the features (as SLIC has)."""
     offsets, rx0, rx1, comp, nc, _ = _components(labels)
     seg, n = _merge_small(offsets, rx0, rx1, comp, nc, min_size, feat, is_prefix)
-    with numba.parallel_chunksize(0):
+    with chunksize(0):
         _paint_runs(offsets, rx0, rx1, seg[comp], out)
     return n
 

@@ -41,6 +41,7 @@ import numpy as np
 from numba import prange
 
 from depthkey._finite import all_finite
+from depthkey._parallel import chunksize
 from depthkey.errors import ParameterError
 from depthkey.superpixels._common import (
     connectivity_in_place,
@@ -513,7 +514,7 @@ def slic_lab(lab_img, n_segments, compactness, max_num_iter, min_size_factor, en
     # shared machine) then holds up the end of a pass by one cell row, not half the image
     labels = np.empty((h, w), dtype=np.int32)
     lp, ap, bp, pref = _work_arrays(h, w)
-    with numba.parallel_chunksize(1):
+    with chunksize(1):
         _planes(lab_img, lp, ap, bp, pref)
         if check_finite and not all_finite(pref[:, w]):
             # a NaN / inf in a row makes the row's sum non-finite (so does an overflow

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import inspect
 
+from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 
 from .filters import display_guide, fbs, fgs, gf1, gf2, jbu, nafdu, sdis, tgv, wmf
@@ -92,6 +93,7 @@ def _keywords(fn):
     ]
 
 
+@own_chunking
 def upscale(rgb, depth, *, method="bicubic", **params):
     """Upscale registered low-res ToF depth to the RGB raster.
 

@@ -139,6 +139,7 @@ import numpy as np
 from numba import njit, prange
 
 from depthkey._finite import all_finite, not_finite_bits as _not_finite
+from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
@@ -1800,6 +1801,7 @@ def _segment(rgb, segmentation, n, compactness, seed, scale, iterations, connect
     return np.ascontiguousarray(lab_small, dtype=np.int32), lab
 
 
+@own_chunking
 def superpixel(
     rgb,
     depth,
