@@ -5,11 +5,12 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * every comparison upscaler of :data:`depthkey.upscale.UPSCALE_METHODS`;
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
-      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``, ``+thin``);
+      ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``, ``+thin``,
+      ``+snap``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
-      correction) and ``preview`` (``preview=True``); every superpixel row gets the
+      correction), ``default-snap`` (without the snap of in-between superpixels) and ``preview`` (``preview=True``); every superpixel row gets the
       ToF's confidence, as the pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
@@ -78,8 +79,10 @@ VARIANTS = {
     "+split": dict(PAPER, ambiguous="split"),
     "+edges": dict(PAPER, refine_edges=2),
     "+thin": dict(PAPER, thin=True),
+    "+snap": dict(PAPER, snap=True),
     "default": {},
     "default-thin": dict(thin=False),
+    "default-snap": dict(snap=False),
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
@@ -228,7 +231,8 @@ def sites_text(fl, rows, names):
         "regions whose colour matches the other side (the blob of a third surface, dark corners). "
         f"The orphans are not spread evenly: `{worst}` holds {100 * max(orph):.2f} % of its edge band, "
         f"{100 * max(orph) / max(sum(orph), 1e-12):.0f} % of the scenes' sum; on the sample plate they are the "
-        "gaps between the hand's sticks, where every ToF sample mixes stick and backdrop, and what the thin-structure "
+        "gaps between the hand's sticks, where every ToF sample mixes stick and backdrop (the snap, `snap=True`, moves "
+        "the gap superpixels whose colour clearly matches the backdrop's; compare `default-snap`), and what the thin-structure "
         "correction (`thin=True`) leaves of the backdrop behind the hair strands: patches next to the head and "
         "between strands where the samples' pull is too even for the regression to see (compare `default-thin`)."
     )
@@ -616,10 +620,11 @@ def main(argv=None) -> int:
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
         "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
         "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
-        "pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`); "
+        "pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`), "
+        "in-between superpixels snapped to the side their colour matches (`snap=True`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
-        "more, so not at this count), `default+split` adds the split and `default-thin` leaves out the thin-structure "
-        "correction. Every superpixel row but `paper` gets the "
+        "more, so not at this count), `default+split` adds the split, `default-thin` leaves out the thin-structure "
+        "correction and `default-snap` the snap. Every superpixel row but `paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
         "a plate's: samples below 0.5 between two surfaces are flying. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
@@ -638,7 +643,7 @@ def main(argv=None) -> int:
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise:", "",
-               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default-thin": 0, "default+split": 0,
+               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default-thin": 0, "default-snap": 0, "default+split": 0,
                                                       "preview": 0}), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",

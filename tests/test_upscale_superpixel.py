@@ -563,3 +563,85 @@ def test_thin_window_regression_recovers_the_surface_behind():
     shifts = _spread(np.array([0.04, 0.1, 0.0, 0.0]), np.array([True, True, False, False]),
                      np.array([2.9, 2.9, 2.9, 1.5]), np.array([100.0, 300.0, 50.0, 50.0]), nb, n_nb, 0.01, 3.0, 2)
     np.testing.assert_allclose(shifts, [0.04, 0.1, (100 * 0.04 + 300 * 0.1) / 400, 0.0])
+
+
+def test_snap_between_known_answers():
+    """Kernel: a chain of in-between superpixels with the backdrop's colour snaps to the
+    backdrop from its end inwards, one a round; a stick with nothing nearer stays; colour
+    that does not decide, a surface of its own colour at its depth, slanted surfaces and NaN
+    are left alone."""
+    from depthkey.upscale._snap import snap_between
+
+    def run(z, mlab, nbs, rounds=6):
+        cap = max(map(len, nbs))
+        nb = np.zeros((len(nbs), cap), np.int32)
+        for i, row in enumerate(nbs):
+            nb[i, :len(row)] = row
+        return snap_between(np.array(z, float), np.array(mlab, float), (nb, np.array([len(r) for r in nbs], np.int32)),
+                            0.02, rounds=rounds)
+
+    back, skin = (60.0, 0.0, -10.0), (65.0, 20.0, 25.0)
+    gap = (61.0, 0.0, -10.0)
+    # 0 backdrop 3.0 | 1, 2 the gap (mixed 2.4) | 3 a stick 1.6
+    z, mlab, nbs = [3.0, 2.4, 2.4, 1.6], [back, gap, back, skin], [[1], [0, 2, 3], [1, 3], [1, 2]]
+    np.testing.assert_array_equal(run(z, mlab, nbs), [3.0, 3.0, 3.0, 1.6])
+    np.testing.assert_array_equal(run(z, mlab, nbs, rounds=1), [3.0, 3.0, 2.4, 1.6])
+    # a colour halfway between the two sides decides nothing
+    half = tuple((a + b) / 2 for a, b in zip(back, skin))
+    np.testing.assert_array_equal(run([3.0, 2.4, 1.6], [back, half, skin], [[1], [0, 2], [1]]), [3.0, 2.4, 1.6])
+    # an object at 2.4 whose colour resembles the stick's, next to more of itself: it stays
+    obj = (62.0, 18.0, 22.0)
+    z, nbs = [3.0, 2.4, 2.41, 1.6], [[1], [0, 2, 3], [1], [1]]
+    np.testing.assert_array_equal(run(z, [back, obj, obj, skin], nbs), z)
+    np.testing.assert_array_equal(run(z[:2] + [2.0] + z[3:], [back, obj, back, skin], nbs)[1], 1.6)  # no such neighbour
+    # slanted surfaces: gentle (within the tolerance) and steep (same colour on both sides)
+    for z in ([2.0, 2.1, 2.2], [2.0, 2.3, 2.6]):
+        np.testing.assert_array_equal(run(z, [back] * 3, [[1], [0, 2], [1]]), z)
+    out = run([np.nan, 2.4, 1.6], [back, gap, skin], [[1], [0, 2], [1]])
+    assert np.isnan(out[0]) and out[1] == 2.4
+
+
+def _comb(stick=8, gap=11, seed=0, H=216, W=384):
+    """Sticks (1.6 m, skin) narrower than a ToF pixel (12 px) rising from a palm, with gaps
+    about one ToF pixel wide onto a backdrop (3.0 m): every sample over the comb mixes them."""
+    rng = np.random.default_rng(seed)
+    rgb = np.empty((H, W, 3), np.float32)
+    rgb[:] = (0.15, 0.2, 0.32)
+    gt = np.full((H, W), 3.0, np.float32)
+    sticks = np.zeros((H, W), bool)
+    x = 60
+    while x + stick < W - 60:
+        sticks[60:, x:x + stick] = True
+        x += stick + gap
+    sticks[150:, 40:W - 40] = True
+    rgb[sticks] = (0.6, 0.4, 0.3)
+    gt[sticks] = 1.6
+    rgb += rng.normal(0, 0.004, rgb.shape).astype(np.float32)
+    cap = simulate_tof(gt, rgb, tof_size=(W // 12, H // 12), seed=1, noise=0.01)
+    gaps = np.zeros((H, W), bool)
+    gaps[60:150, 60:x - gap] = True
+    return rgb, cap, gaps & ~sticks
+
+
+def test_gaps_between_sticks_snap_to_the_backdrop():
+    """Without the snap 90 % of the gaps between the sticks come out between stick and
+    backdrop; with it, the superpixels that move land on one of the two surfaces (92 %), and
+    a step edge, where nothing lies between, is unchanged."""
+    rgb, cap, gaps = _comb()
+    off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, snap=False)
+    on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)  # the default
+
+    def between(d):
+        return ~((np.abs(d - 3.0) < 0.05) | (np.abs(d - 1.6) < 0.05))
+
+    moved = on != off
+    assert moved.sum() > 1000 and not moved[:50].any()  # in the comb only
+    assert between(off)[moved].mean() > 0.95 and between(on)[moved].mean() < 0.15
+    assert between(off)[gaps].mean() > 0.85 and between(on)[gaps].mean() < between(off)[gaps].mean() - 0.1
+    assert between(on).mean() < between(off).mean() - 0.02
+    rgb, tof, _ = _offset_step(noise=0.01)
+    np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel"), upscale(rgb, tof, method="superpixel", snap=False))
+    assert PAPER["snap"] is False
+    for bad in (1, "yes"):
+        with pytest.raises(ParameterError, match="snap"):
+            upscale(rgb, tof, method="superpixel", snap=bad)

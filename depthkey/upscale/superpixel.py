@@ -108,6 +108,20 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     capture): its hair strands count as the actor, and their pixels, which keep the backdrop's
     depth, now lie at its 3.0 m instead of the mixed 2.9 m that fell inside the actor's
     interval -- both wrong for a strand, only one counted.
+``snap=True``
+    A region narrower than a ToF footprint -- the backdrop seen between the fingers of a hand,
+    a gap between two sticks -- has no sample of its own: its superpixels take a mixture of
+    the surfaces around it, a depth between them that belongs to nothing. A superpixel that
+    lies between its neighbours (one nearer and one farther by more than three noise stds)
+    and matches one side clearly in colour (mean L*a*b* within 8 of it, the other side beyond
+    8 and at least twice as far) takes that side's depth, its surface moved as a whole, unless
+    a neighbour at its own depth is clearer still in colour (then it is an object of its own
+    between two others); Jacobi rounds let a chain of such superpixels snap from the end that
+    touches the surface (:mod:`depthkey.upscale._snap`). It works on the per-superpixel
+    surfaces before they are painted: no pass over the pixels, in the full setting and the
+    preview. On the benchmark: the orphans of the primary scenes 1.41 -> 1.30 % (the sample
+    plate's 4.7 -> 4.2 %), 1.45 -> 1.32 % on the re-simulated captures, and 10 % fewer wrong key
+    pixels on the sample plate; NADEC and smooth RMSE unchanged within 0.01.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -143,6 +157,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
+from ._snap import snap_between
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -180,7 +195,7 @@ SPLIT_FOOTPRINTS = 4.0
 ITERATIONS = {"slic": 5}
 
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
-             thin=False)
+             thin=False, snap=False)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
@@ -1244,6 +1259,15 @@ def _estimate(e_start, e_val, e_wgt, e_x, e_y, e_smp, w_all, w_vote, sbox, own_m
     return model, status, share, share2, m2
 
 
+def _centre_depth(model, cen, count, ws, W, H, w, h):
+    """Every superpixel's centroid in sample coordinates and its surface there (NaN: no pixel;
+    a copied neighbour surface is evaluated at the own centroid)."""
+    cx = cen[:, 0] * ws * (w / W) - 0.5  # centroid: work pixels -> sample coordinates
+    cy = cen[:, 1] * ws * (h / H) - 0.5
+    z0 = model[:, 0] + model[:, 1] * (cx - model[:, 3]) + model[:, 2] * (cy - model[:, 4])
+    return cx, cy, np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
+
+
 def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations):
     """``surface="graph"``: the superpixels' surfaces smoothed over the adjacency graph and a
     plane per superpixel through the centre depths of its same-surface neighbours
@@ -1251,11 +1275,7 @@ def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iteration
     superpixel's depth at its centroid). Returns the new model."""
     from ._graph import graph_surfaces
 
-    cx = cen[:, 0] * ws * (w / W) - 0.5  # centroid: work pixels -> sample coordinates
-    cy = cen[:, 1] * ws * (h / H) - 0.5
-    # the surface at the own centroid (a copied neighbour surface is evaluated there)
-    z0 = model[:, 0] + model[:, 1] * (cx - model[:, 3]) + model[:, 2] * (cy - model[:, 4])
-    z0 = np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
+    cx, cy, z0 = _centre_depth(model, cen, count, ws, W, H, w, h)
     tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
     z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), (nb, n_nb), tol,
                                          iterations=iterations, planes=True)
@@ -1832,6 +1852,7 @@ def superpixel(
     graph_iterations: int = 2,
     refine_edges: int | None = None,
     thin: bool | None = None,
+    snap: bool = True,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -1842,8 +1863,8 @@ def superpixel(
     """Upscale registered ToF depth with the superpixel ML estimate of Hach et al. (2016).
 
     The defaults are the extended method (module notes); ``**PAPER`` (``surface="constant",
-    votes="base", reject_flying=False, ambiguous="off", neighbours=0, refine_edges=0``) is the
-    plain method of the paper.
+    votes="base", reject_flying=False, ambiguous="off", neighbours=0, refine_edges=0, thin=False,
+    snap=False``) is the plain method of the paper.
 
     Parameters
     ----------
@@ -1924,6 +1945,9 @@ def superpixel(
         De-bias the surfaces behind structures thinner than a ToF pixel (hair, wires; module
         notes, :mod:`depthkey.upscale._thin`). Default True, and False with ``preview`` or
         ``scale > 1`` (it needs ``scale=1``).
+    snap : bool
+        In-between superpixels with a clear colour match on one side take that side's depth
+        (module notes, :mod:`depthkey.upscale._snap`). Default True (off in :data:`PAPER`).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
         without the connectivity step, no support ring, no edge refinement, no thin-structure
@@ -2009,6 +2033,7 @@ def superpixel(
     if thin is None:
         thin = PREVIEW["thin"] if preview else scale == 1
     thin = _bool("thin", thin)
+    snap = _bool("snap", snap)
     if thin and scale > 1:
         raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
@@ -2050,7 +2075,7 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin
+    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -2142,6 +2167,14 @@ def superpixel(
     if surface == "graph":
         model = _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma * graph_tolerance / tolerance,
                              graph_iterations)
+    if snap:
+        z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
+        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, min_tol=_MIN_TOL) - z0
+        moved = np.isfinite(dz) & (dz != 0.0)
+        if moved.any():  # the surface moves as a whole
+            model[moved, 0] += dz[moved]
+            model[moved, 5] += dz[moved]
+            model[moved, 6] += dz[moved]
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
         which = np.flatnonzero((status == _BIMODAL) & (count > 0)).astype(np.int64)
