@@ -521,7 +521,7 @@ def main(argv=None) -> int:
         extra = resimulate(primary, args.seeds)
         seed_names = [s.name for s in extra]
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
-                              {k: VARIANTS[k] for k in ("paper", "default", "default-thin", "default+split", "preview")})
+                              {k: VARIANTS[k] for k in ("paper", "default", "default-thin", "default-snap", "default+split", "preview")})
 
     log("speed")
     from depthkey.bench import load_sample
