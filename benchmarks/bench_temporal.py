@@ -214,9 +214,11 @@ def main(argv=None) -> int:
         f"RMSE from {st0['smooth']:.2f} to {st1['smooth']:.2f} cm. Panned by one ToF sample a frame, the key's error "
         f"is {pan0['kerr']:.3f} % alone and {pan1['kerr']:.3f} % pooled, and the RMSE on smooth surfaces still falls "
         f"({pan0['smooth']:.2f} to {pan1['smooth']:.2f} cm): what moves is gated out, keeps its own frame's sample and "
-        "leaves no ghost. On Middlebury (static), radius 1 moves NADEC "
-        + ", ".join(f"{n.split(' ')[0]} {a['nadec']:.2f} to {b['nadec']:.2f} %" for n, a, b in mid)
-        + " and the orphans " + ", ".join(f"{a['orphan']:.2f} to {b['orphan']:.2f} %" for n, a, b in mid) + ".",
+        "leaves no ghost. "
+        + ("On Middlebury (static), radius 1 moves NADEC "
+           + ", ".join(f"{n.split(' ')[0]} {a['nadec']:.2f} to {b['nadec']:.2f} %" for n, a, b in mid)
+           + " and the orphans " + ", ".join(f"{a['orphan']:.2f} to {b['orphan']:.2f} %" for n, a, b in mid) + "."
+           if mid else f"(No Middlebury data in `{args.data}`: the Middlebury sequences were not run.)"),
         "",
         "The key flips are whole superpixels at the actor's edges whose votes are nearly balanced between the actor "
         "and the backdrop (colour alike there): the noise decides them, frame by frame. Pooling quiets the votes, so "
