@@ -123,4 +123,5 @@ def snap_between(z, mlab, adjacency, sigma_rel, *, min_tol=0.002, sigmas=SNAP_SI
     """
     nb, n_nb = adjacency
     return _snap(np.ascontiguousarray(z, np.float64), np.ascontiguousarray(mlab, np.float64), np.ascontiguousarray(nb),
-                 np.ascontiguousarray(n_nb), float(sigmas * sigma_rel), float(min_tol), float(colour), float(ratio), int(rounds))
+                 np.ascontiguousarray(n_nb), float(sigmas * sigma_rel), float(min_tol), float(colour), float(ratio),
+                 int(rounds))

@@ -103,8 +103,8 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     edge, where no window is usable, take their same-surface neighbours'); the surfaces keep
     their shape, nothing else moves. Full setting only (``scale=1``), about 10 ms a 1080p
     frame. On the benchmark (before the snap below): the orphans of the primary scenes 2.74 ->
-    1.41 % (the sample plate's 14.1 -> 4.7 % of its edge band), smooth RMSE and NADEC on Middlebury unchanged. The
-    sample plate's NADEC rises a little (0.52 -> 0.54 %; 0.43 -> 0.58 % on one re-simulated
+    1.41 % (the sample plate's 14.1 -> 4.7 % of its edge band), smooth RMSE and NADEC on
+    Middlebury unchanged. The sample plate's NADEC rises a little (0.52 -> 0.54 %; 0.43 -> 0.58 % on one re-simulated
     capture): its hair strands count as the actor, and their pixels, which keep the backdrop's
     depth, now lie at its 3.0 m instead of the mixed 2.9 m that fell inside the actor's
     interval -- both wrong for a strand, only one counted.
