@@ -10,8 +10,9 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
-      correction), ``default-snap`` (without the snap of in-between superpixels) and ``preview`` (``preview=True``); every superpixel row gets the
-      ToF's confidence, as the pipeline gives it a plate's;
+      correction), ``default-snap`` (without the snap of in-between superpixels) and
+      ``preview`` (``preview=True``); every superpixel row gets the ToF's confidence, as the
+      pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
     * two floors: the ground truth itself scored by NADEC (the metric's own floor, since its
@@ -86,6 +87,8 @@ VARIANTS = {
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
+#: The rows also evaluated on the re-simulated captures.
+SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default+split", "preview")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
 KEY_RANGE = dict(near=1.2, far=2.05)
@@ -231,9 +234,9 @@ def sites_text(fl, rows, names):
         "regions whose colour matches the other side (the blob of a third surface, dark corners). "
         f"The orphans are not spread evenly: `{worst}` holds {100 * max(orph):.2f} % of its edge band, "
         f"{100 * max(orph) / max(sum(orph), 1e-12):.0f} % of the scenes' sum; on the sample plate they are the "
-        "gaps between the hand's sticks, where every ToF sample mixes stick and backdrop (the snap, `snap=True`, moves "
-        "the gap superpixels whose colour clearly matches the backdrop's; compare `default-snap`), and what the thin-structure "
-        "correction (`thin=True`) leaves of the backdrop behind the hair strands: patches next to the head and "
+        "gaps between the hand's sticks, where every ToF sample mixes stick and backdrop (the snap, `snap=True`, "
+        "moves the gap superpixels whose colour clearly matches the backdrop's; compare `default-snap`), and what "
+        "the thin-structure correction (`thin=True`) leaves of the backdrop behind the hair strands: patches next to the head and "
         "between strands where the samples' pull is too even for the regression to see (compare `default-thin`)."
     )
 
@@ -521,7 +524,7 @@ def main(argv=None) -> int:
         extra = resimulate(primary, args.seeds)
         seed_names = [s.name for s in extra]
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
-                              {k: VARIANTS[k] for k in ("paper", "default", "default-thin", "default-snap", "default+split", "preview")})
+                              {k: VARIANTS[k] for k in SEED_VARIANTS})
 
     log("speed")
     from depthkey.bench import load_sample
@@ -643,8 +646,7 @@ def main(argv=None) -> int:
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise:", "",
-               quality_table(rows_seeds, seed_names, cm, {"paper": 0, "default": 0, "default-thin": 0, "default-snap": 0, "default+split": 0,
-                                                      "preview": 0}), ""]
+               quality_table(rows_seeds, seed_names, cm, SEED_VARIANTS), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",

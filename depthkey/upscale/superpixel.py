@@ -1268,6 +1268,15 @@ def _centre_depth(model, cen, count, ws, W, H, w, h):
     return cx, cy, np.where(count > 0, np.clip(z0, model[:, 5], model[:, 6]), np.nan)
 
 
+def _move_surfaces(model, dz):
+    """Move every superpixel's surface by ``dz`` (metres, 0 = stays) as a whole, in place: its
+    level and the range it is clamped to; its slopes are kept."""
+    moved = dz != 0.0
+    if moved.any():
+        for k in (0, 5, 6):
+            model[moved, k] += dz[moved]
+
+
 def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations):
     """``surface="graph"``: the superpixels' surfaces smoothed over the adjacency graph and a
     plane per superpixel through the centre depths of its same-surface neighbours
@@ -2170,11 +2179,7 @@ def superpixel(
     if snap:
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
         dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, min_tol=_MIN_TOL) - z0
-        moved = np.isfinite(dz) & (dz != 0.0)
-        if moved.any():  # the surface moves as a whole
-            model[moved, 0] += dz[moved]
-            model[moved, 5] += dz[moved]
-            model[moved, 6] += dz[moved]
+        _move_surfaces(model, np.where(np.isfinite(dz), dz, 0.0))
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
         which = np.flatnonzero((status == _BIMODAL) & (count > 0)).astype(np.int64)
@@ -2186,11 +2191,7 @@ def superpixel(
     if thin:
         shifts = thin_shifts(out, labels, l8, depth, sigma_rel, np.where(count > 0, model[:, 0], np.nan), count, pbox,
                              (nb, n_nb))
-        moved = shifts != 0.0
-        if moved.any():  # the surfaces follow (the edge refinement evaluates them)
-            model[moved, 0] += shifts[moved]
-            model[moved, 5] += shifts[moved]
-            model[moved, 6] += shifts[moved]
+        _move_surfaces(model, shifts)  # the surfaces follow (the edge refinement evaluates them)
 
     if refine_edges:
         if given_labels:  # the caller's array: never modified
