@@ -52,7 +52,8 @@ def test_the_plates_confidence_rejects_mixed_samples(tmp_path, fast):
     process_file(with_conf, tmp_path / "c_out.exr", cfg)
     process_file(without, tmp_path / "n_out.exr", cfg)
     assert not _in_between(_depth(tmp_path / "c_out.exr")).any()  # the channel removes the ramp
-    assert _in_between(_depth(tmp_path / "n_out.exr")).sum() > 500  # without it, the ramp stays
+    # without it, the ramp stays (the snap moves a part of it by colour: about 460 px stay in preview)
+    assert _in_between(_depth(tmp_path / "n_out.exr")).sum() > 300
     # min_confidence=0 ignores the channel
     off = ProcessConfig(n_segments=144, fast=fast, min_confidence=0.0)
     process_file(with_conf, tmp_path / "off.exr", off)

@@ -601,6 +601,41 @@ def test_snap_between_known_answers():
     assert np.isnan(out[0]) and out[1] == 2.4
 
 
+def test_snap_holds_only_measured_surfaces():
+    """A run of gap superpixels at one mixed depth and colour holds itself (a surface of its
+    own) only where that depth was measured: a superpixel covering a pure footprint, or the
+    neighbour at its depth and colour of one. Known answers of :func:`measured` on a label map
+    of three footprints, and the snap of a two-superpixel gap with and without it."""
+    from depthkey.upscale._snap import measured, snap_between
+
+    back, skin, gap = (60.0, 0.0, -10.0), (65.0, 20.0, 25.0), (61.0, 0.0, -10.0)
+    # footprints of 4 x 4 pixels, left to right: [0 | 1 1 2 2 (two depths) | 3 3 4 4 (one depth)]
+    labels = np.zeros((4, 12), np.int32)
+    labels[:, 4:6], labels[:, 6:8], labels[:, 8:10], labels[:, 10:12] = 1, 2, 3, 4
+    z = np.array([3.0, 2.4, 1.6, 2.4, 2.41])
+    mlab = np.array([back, gap, skin, gap, gap])
+    nb = np.array([[1, 0], [0, 2], [1, 3], [2, 4], [3, 0]], np.int32)
+    n_nb = np.array([1, 2, 2, 2, 1], np.int32)
+    np.testing.assert_array_equal(measured(z, mlab, labels, (1, 3), (nb, n_nb), 0.02), [1, 0, 0, 1, 1])
+    mlab[4] = skin  # footprint 2 is no longer one colour
+    np.testing.assert_array_equal(measured(z, mlab, labels, (1, 3), (nb, n_nb), 0.02), [1, 0, 0, 0, 0])
+    # one hop: 1 at the depth and colour of 3 (which covers a pure footprint) is measured too
+    mlab[4] = gap
+    nb2 = np.array([[1, 0], [0, 3], [1, 3], [1, 4], [3, 0]], np.int32)
+    np.testing.assert_array_equal(measured(z, mlab, labels, (1, 3), (nb2, np.array([1, 2, 2, 2, 1], np.int32)), 0.02),
+                                  [1, 1, 0, 1, 1])
+    z[3] = np.nan  # no depth: nothing about it is measured, and its footprint is not pure
+    np.testing.assert_array_equal(measured(z, mlab, labels, (1, 3), (nb, n_nb), 0.02), [1, 0, 0, 0, 0])
+    # the gap between a backdrop (0) and a stick (3): two superpixels (1, 2) at a mixed depth
+    zg = np.array([3.0, 2.4, 2.41, 1.6])
+    mg = np.array([back, gap, gap, skin])
+    nbg = np.array([[1, 0, 0], [0, 2, 3], [1, 3, 0], [1, 2, 0]], np.int32)
+    n_g = np.array([1, 3, 2, 2], np.int32)
+    np.testing.assert_array_equal(snap_between(zg, mg, (nbg, n_g), 0.02), zg)  # all measured: they hold each other
+    held = np.array([True, False, False, True])
+    np.testing.assert_array_equal(snap_between(zg, mg, (nbg, n_g), 0.02, measured=held), [3.0, 3.0, 3.0, 1.6])
+
+
 def _comb(stick=8, gap=11, seed=0, H=216, W=384):
     """Sticks (1.6 m, skin) narrower than a ToF pixel (12 px) rising from a palm, with gaps
     about one ToF pixel wide onto a backdrop (3.0 m): every sample over the comb mixes them."""
@@ -625,8 +660,10 @@ def _comb(stick=8, gap=11, seed=0, H=216, W=384):
 
 def test_gaps_between_sticks_snap_to_the_backdrop():
     """Without the snap 90 % of the gaps between the sticks come out between stick and
-    backdrop; with it, the superpixels that move land on one of the two surfaces (92 %), and
-    a step edge, where nothing lies between, is unchanged."""
+    backdrop; with it, the superpixels that move land on one of the two surfaces (over 85 %),
+    under 60 % of the gaps stay between (49 %; 75 % when the gap's superpixels, at one mixed
+    depth and colour, held each other as a surface of their own though no footprint of theirs
+    is pure), and a step edge, where nothing lies between, is unchanged."""
     rgb, cap, gaps = _comb()
     off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, snap=False)
     on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)  # the default
@@ -637,7 +674,7 @@ def test_gaps_between_sticks_snap_to_the_backdrop():
     moved = on != off
     assert moved.sum() > 1000 and not moved[:50].any()  # in the comb only
     assert between(off)[moved].mean() > 0.95 and between(on)[moved].mean() < 0.15
-    assert between(off)[gaps].mean() > 0.85 and between(on)[gaps].mean() < between(off)[gaps].mean() - 0.1
+    assert between(off)[gaps].mean() > 0.85 and between(on)[gaps].mean() < 0.6
     assert between(on).mean() < between(off).mean() - 0.02
     rgb, tof, _ = _offset_step(noise=0.01)
     np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel"), upscale(rgb, tof, method="superpixel", snap=False))

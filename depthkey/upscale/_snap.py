@@ -15,10 +15,16 @@ in mean L*a*b* colour is each side's candidate. The superpixel snaps to a side's
 when that candidate's colour is within ``SNAP_COLOUR`` of its own, the other side's is
 beyond it, and the match is nearer than ``SNAP_RATIO`` times the other side's -- a clear
 colour match on one side only (on a steep slope of one texture both sides look alike) --
-unless one of its neighbours at its own depth (within the tolerance) is nearer in colour
-still, by the same ratio: then the superpixel is part of a surface of its own colour at that
-depth (an object between two others, whose colour happens to resemble one of them), not a
-gap. It then takes the candidate's depth at the centroid, its surface moved as a whole (its
+unless its own depth was measured and one of its neighbours at that depth (within the
+tolerance) is nearer in colour still, by the same ratio: then the superpixel is part of a
+surface of its own colour at that depth (an object between two others, whose colour happens
+to resemble one of them), not a gap. A superpixel's depth is *measured* when it covers a
+pixel of a ToF footprint whose superpixels all lie within the tolerance of one depth and
+within ``SNAP_COLOUR`` of one colour in each L*a*b* channel (a pure sample of one surface),
+or when it is a neighbour at the depth and within ``SNAP_COLOUR`` of the colour of such a
+superpixel (one hop, so that a narrow arm of a measured object keeps its depth). A run of
+gap superpixels none of whose footprints is pure is mixed through and through: its
+superpixels at one depth and colour do not hold each other, and it snaps. It then takes the candidate's depth at the centroid, its surface moved as a whole (its
 shape kept). Rounds are Jacobi steps, so a chain of in-between superpixels (a gap between two
 fingers, several superpixels long) snaps from its end that touches the surface inwards, one
 superpixel a round, for ``SNAP_ROUNDS`` rounds.
@@ -31,9 +37,9 @@ the per-superpixel surfaces before they are painted, so it costs no pass over th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-__all__ = ["snap_between"]
+__all__ = ["snap_between", "measured"]
 
 #: Depth tolerance of "nearer" / "farther", in noise stds ``sigma_rel * z``.
 SNAP_SIGMAS = 3.0
@@ -46,7 +52,7 @@ SNAP_ROUNDS = 6
 
 
 @njit(cache=True)
-def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds):  # pragma: no cover - numba
+def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # pragma: no cover - numba
     n = z.size
     cur = z.copy()
     new = z.copy()
@@ -85,7 +91,7 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds):  # pragma
                     ds = d
             if jn < 0 or jf < 0:
                 continue
-            if ds <= r2 * min(dn, df):  # a neighbour on its own depth is clearly nearer in colour
+            if wide[i] and ds <= r2 * min(dn, df):  # measured, and a neighbour at its depth clearly nearer in colour
                 continue
             if dn < c2 and dn < r2 * df and df > c2:
                 new[i] = cur[jn]
@@ -100,8 +106,92 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds):  # pragma
     return new
 
 
-def snap_between(z, mlab, adjacency, sigma_rel, *, min_tol=0.002, sigmas=SNAP_SIGMAS, colour=SNAP_COLOUR,
-                 ratio=SNAP_RATIO, rounds=SNAP_ROUNDS):
+@njit(cache=True, parallel=True)
+def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # pragma: no cover - numba
+    n = z.size
+    wide = np.zeros(n, np.bool_)
+    for i in prange(ry.size - 1):  # footprint rows
+        for j in range(rx.size - 1):
+            zlo = lo0 = lo1 = lo2 = np.inf
+            zhi = hi0 = hi1 = hi2 = -np.inf
+            ok = True
+            prev = -1
+            for y in range(ry[i], ry[i + 1]):
+                for x in range(rx[j], rx[j + 1]):
+                    k = labels[y, x]
+                    if k == prev:  # runs of one label: most pixels
+                        continue
+                    prev = k
+                    zk = z[k]
+                    if not np.isfinite(zk):
+                        ok = False
+                    zlo = min(zlo, zk)
+                    zhi = max(zhi, zk)
+                    lo0 = min(lo0, mlab[k, 0])
+                    hi0 = max(hi0, mlab[k, 0])
+                    lo1 = min(lo1, mlab[k, 1])
+                    hi1 = max(hi1, mlab[k, 1])
+                    lo2 = min(lo2, mlab[k, 2])
+                    hi2 = max(hi2, mlab[k, 2])
+            if not (ok and zhi - zlo < max(tol_rel * zlo, min_tol) and hi0 - lo0 < colour and hi1 - lo1 < colour
+                    and hi2 - lo2 < colour):
+                continue
+            prev = -1
+            for y in range(ry[i], ry[i + 1]):
+                for x in range(rx[j], rx[j + 1]):
+                    k = labels[y, x]
+                    if k != prev:
+                        # threads may write the same True to one superpixel: no other value is ever
+                        # written, so the result does not depend on their order
+                        wide[k] = True
+                        prev = k
+    out = wide.copy()  # one hop: the neighbours at the depth and colour of a measured superpixel
+    c2 = colour * colour
+    for i in range(n):
+        if wide[i] or not np.isfinite(z[i]):
+            continue
+        tol = max(tol_rel * z[i], min_tol)
+        for t in range(n_nb[i]):
+            k = nb[i, t]
+            if not wide[k] or abs(z[k] - z[i]) >= tol:
+                continue
+            d0 = mlab[i, 0] - mlab[k, 0]
+            d1 = mlab[i, 1] - mlab[k, 1]
+            d2 = mlab[i, 2] - mlab[k, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 < c2:
+                out[i] = True
+                break
+    return out
+
+
+def measured(z, mlab, labels, sample_shape, adjacency, sigma_rel, *, min_tol=0.002, sigmas=SNAP_SIGMAS,
+             colour=SNAP_COLOUR):
+    """Which superpixels' depths were measured (module notes): ``(n,)`` bool.
+
+    Parameters
+    ----------
+    z, mlab, adjacency, sigma_rel, min_tol, sigmas, colour
+        As for :func:`snap_between`.
+    labels : (Hw, Ww) int32
+        The superpixel label map (any raster the ToF frame covers whole).
+    sample_shape : (h, w)
+        The ToF raster: footprint ``(i, j)`` is the label map's rows ``i Hw // h`` to
+        ``(i + 1) Hw // h`` and likewise for the columns.
+    """
+    nb, n_nb = adjacency
+    labels = np.ascontiguousarray(labels, np.int32)
+    (Hw, Ww), (h, w) = labels.shape, sample_shape
+    ry = (np.arange(h + 1) * Hw) // h
+    rx = (np.arange(w + 1) * Ww) // w
+    z = np.ascontiguousarray(z, np.float64)
+    mlab = np.ascontiguousarray(mlab, np.float64)
+    tol_rel = float(sigmas * sigma_rel)
+    return _measured(labels, ry, rx, z, mlab, np.ascontiguousarray(nb), np.ascontiguousarray(n_nb), tol_rel,
+                     float(min_tol), float(colour))
+
+
+def snap_between(z, mlab, adjacency, sigma_rel, *, measured=None, min_tol=0.002, sigmas=SNAP_SIGMAS,
+                 colour=SNAP_COLOUR, ratio=SNAP_RATIO, rounds=SNAP_ROUNDS):
     """The depth every superpixel snaps to (module notes): ``(n,)`` float64, ``z`` where it
     does not snap.
 
@@ -118,10 +208,14 @@ def snap_between(z, mlab, adjacency, sigma_rel, *, min_tol=0.002, sigmas=SNAP_SI
         The ToF's relative noise.
     min_tol : float
         The smallest depth tolerance, metres.
+    measured : (n,) bool, optional
+        Whose depth was measured (:func:`measured`); only those can be held by a neighbour at
+        their depth (a surface of their own). Default: every superpixel's.
     sigmas, colour, ratio, rounds
         :data:`SNAP_SIGMAS`, :data:`SNAP_COLOUR`, :data:`SNAP_RATIO`, :data:`SNAP_ROUNDS`.
     """
     nb, n_nb = adjacency
+    wide = np.ones(len(z), np.bool_) if measured is None else np.ascontiguousarray(measured, np.bool_)
     return _snap(np.ascontiguousarray(z, np.float64), np.ascontiguousarray(mlab, np.float64), np.ascontiguousarray(nb),
                  np.ascontiguousarray(n_nb), float(sigmas * sigma_rel), float(min_tol), float(colour), float(ratio),
-                 int(rounds))
+                 int(rounds), wide)

@@ -115,13 +115,15 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     lies between its neighbours (one nearer and one farther by more than three noise stds)
     and matches one side clearly in colour (mean L*a*b* within 8 of it, the other side beyond
     8 and at least twice as far) takes that side's depth, its surface moved as a whole, unless
-    a neighbour at its own depth is clearer still in colour (then it is an object of its own
-    between two others); Jacobi rounds let a chain of such superpixels snap from the end that
+    its depth was measured (it covers a pixel of a pure footprint, all of one depth and colour,
+    or neighbours such a superpixel at its depth and colour) and a neighbour at that depth is
+    clearer still in colour (then it is an object of its own between two others); Jacobi rounds let a chain of such superpixels snap from the end that
     touches the surface (:mod:`depthkey.upscale._snap`). It works on the per-superpixel
     surfaces before they are painted: no pass over the pixels, in the full setting and the
-    preview. On the benchmark: the orphans of the primary scenes 1.41 -> 1.30 % (the sample
-    plate's 4.7 -> 4.2 %), 1.45 -> 1.32 % on the re-simulated captures, and 10 % fewer wrong key
-    pixels on the sample plate; NADEC and smooth RMSE unchanged within 0.01.
+    preview (about 5 ms a 1080p frame). On the benchmark: the orphans of the primary scenes 1.41
+    -> 1.24 % (the sample plate's 4.7 -> 4.0 %), 1.45 -> 1.24 % on the re-simulated captures,
+    and 10 % fewer wrong key pixels on the sample plate; NADEC and smooth RMSE unchanged within
+    0.01.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -157,7 +159,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from ._snap import snap_between
+from ._snap import measured, snap_between
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -2178,7 +2180,8 @@ def superpixel(
                              graph_iterations)
     if snap:
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
-        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, min_tol=_MIN_TOL) - z0
+        held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL)
+        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, measured=held, min_tol=_MIN_TOL) - z0
         _move_surfaces(model, np.where(np.isfinite(dz), dz, 0.0))
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
