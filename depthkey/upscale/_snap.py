@@ -58,13 +58,28 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # 
     new = z.copy()
     c2 = colour * colour
     r2 = ratio * ratio
+    # a superpixel's decision depends only on its own depth and its neighbours' (the colours
+    # are fixed), so after the first round only those next to a change are evaluated again
+    active = np.ones(n, np.bool_)
+    moved = np.zeros(n, np.bool_)
     for _ in range(rounds):
         changed = False
+        moved[:] = False
         for i in range(n):
+            if not active[i]:
+                continue
             zi = cur[i]
             if not np.isfinite(zi):
                 continue
             tol = max(tol_rel * zi, min_tol)
+            near = False
+            far = False
+            for t in range(n_nb[i]):  # most superpixels have no nearer or no farther neighbour
+                zj = cur[nb[i, t]]
+                near |= zj < zi - tol
+                far |= zj > zi + tol
+            if not (near and far):
+                continue
             dn = np.inf
             df = np.inf
             jn = -1
@@ -100,9 +115,17 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # 
             else:
                 continue
             changed = True
-        cur[:] = new
+            moved[i] = True
         if not changed:
             break
+        for i in range(n):
+            if moved[i]:
+                cur[i] = new[i]
+        for i in range(n):
+            a = moved[i]
+            for t in range(n_nb[i]):
+                a |= moved[nb[i, t]]
+            active[i] = a
     return new
 
 
@@ -111,10 +134,12 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
     n = z.size
     wide = np.zeros(n, np.bool_)
     for i in prange(ry.size - 1):  # footprint rows
+        seen = np.empty(64, np.int32)  # the block's distinct labels
         for j in range(rx.size - 1):
             zlo = lo0 = lo1 = lo2 = np.inf
             zhi = hi0 = hi1 = hi2 = -np.inf
-            ok = True
+            pure = True
+            n_seen = 0
             prev = -1
             for y in range(ry[i], ry[i + 1]):
                 for x in range(rx[j], rx[j + 1]):
@@ -122,9 +147,17 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
                     if k == prev:  # runs of one label: most pixels
                         continue
                     prev = k
+                    new = True
+                    for u in range(n_seen):
+                        if seen[u] == k:
+                            new = False
+                            break
+                    if not new:
+                        continue
+                    if n_seen < 64:
+                        seen[n_seen] = k
+                    n_seen += 1
                     zk = z[k]
-                    if not np.isfinite(zk):
-                        ok = False
                     zlo = min(zlo, zk)
                     zhi = max(zhi, zk)
                     lo0 = min(lo0, mlab[k, 0])
@@ -133,18 +166,25 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
                     hi1 = max(hi1, mlab[k, 1])
                     lo2 = min(lo2, mlab[k, 2])
                     hi2 = max(hi2, mlab[k, 2])
-            if not (ok and zhi - zlo < max(tol_rel * zlo, min_tol) and hi0 - lo0 < colour and hi1 - lo1 < colour
-                    and hi2 - lo2 < colour):
+                    # the ranges only grow (and the tolerance only shrinks with zlo): the
+                    # first label that breaks them decides
+                    pure = (np.isfinite(zk) and zhi - zlo < max(tol_rel * zlo, min_tol) and hi0 - lo0 < colour
+                            and hi1 - lo1 < colour and hi2 - lo2 < colour)
+                    if not pure:
+                        break
+                if not pure:
+                    break
+            if not pure:
                 continue
-            prev = -1
-            for y in range(ry[i], ry[i + 1]):
-                for x in range(rx[j], rx[j + 1]):
-                    k = labels[y, x]
-                    if k != prev:
-                        # threads may write the same True to one superpixel: no other value is ever
-                        # written, so the result does not depend on their order
-                        wide[k] = True
-                        prev = k
+            if n_seen <= 64:
+                for u in range(n_seen):
+                    # threads may write the same True to one superpixel: no other value is
+                    # ever written, so the result does not depend on their order
+                    wide[seen[u]] = True
+            else:
+                for y in range(ry[i], ry[i + 1]):
+                    for x in range(rx[j], rx[j + 1]):
+                        wide[labels[y, x]] = True
     out = wide.copy()  # one hop: the neighbours at the depth and colour of a measured superpixel
     c2 = colour * colour
     for i in range(n):

@@ -307,10 +307,19 @@ def _label_shifts(labels, row0, col0, delta, tested, n):  # pragma: no cover - n
             if not tested[i, j]:
                 continue
             d = delta[i, j]
+            x0 = col0[j]
+            x1 = col0[j + 1]
             for y in range(row0[i], row0[i + 1]):
-                for x in range(col0[j], col0[j + 1]):
-                    s[labels[y, x]] += d
-                    k[labels[y, x]] += 1.0
+                row = labels[y]
+                x = x0
+                while x < x1:  # the runs of one label along the row: a product, not a sum per pixel
+                    lab = row[x]
+                    e = x + 1
+                    while e < x1 and row[e] == lab:
+                        e += 1
+                    s[lab] += d * (e - x)
+                    k[lab] += e - x
+                    x = e
     known = k > 0
     for lab in range(n):
         if known[lab]:

@@ -1429,7 +1429,7 @@ def _edge_band(mark, cnt, grow):  # pragma: no cover - numba
 
 @njit(cache=True, parallel=True)
 def _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_sigma, model, sxf, syf, margin, R,
-               nl, nz, nc):  # pragma: no cover - numba
+               nl, nz, nc, act):  # pragma: no cover - numba
     """One pass over the band: a pixel next to another superpixel on another surface joins
     the candidate (its own superpixel, or one of the 3x3 neighbourhood on another surface)
     whose undisputed pixels (outside the band) in the ``2 R + 1`` window are nearest in mean
@@ -1444,6 +1444,8 @@ def _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_si
         cx_ = np.empty(9, np.int32)
         acc = np.empty((9, 4), np.float64)
         for i in range(ch * 1024, min(n, (ch + 1) * 1024)):
+            if not act[i]:
+                continue
             _edge_pixel(labels, out, conf, with_conf, lab_img, xl, yl, band, ys[i], xs[i], k_sigma, model, sxf, syf,
                         nl, nz, nc, i, R, margin, cl, cy_, cx_, acc)
 
@@ -1528,12 +1530,36 @@ def _edge_pixel(labels, out, conf, with_conf, lab_img, xl, yl, band, y, x, k_sig
 
 
 @njit(cache=True, parallel=True)
-def _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc):  # pragma: no cover - numba
+def _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc, act, moved):  # pragma: no cover - numba
+    """Write the pass's results; ``moved`` (a map) marks the pixels that took another
+    superpixel."""
     for i in prange(ys.shape[0]):  # the band's pixels are distinct
-        labels[ys[i], xs[i]] = nl[i]
-        out[ys[i], xs[i]] = nz[i]
+        if not act[i]:
+            continue
+        y = ys[i]
+        x = xs[i]
+        moved[y, x] = labels[y, x] != nl[i]
+        labels[y, x] = nl[i]
+        out[y, x] = nz[i]
         if with_conf:
-            conf[ys[i], xs[i]] = nc[i]
+            conf[y, x] = nc[i]
+
+
+@njit(cache=True, parallel=True)
+def _edge_active(ys, xs, moved, act):  # pragma: no cover - numba
+    """A band pixel is evaluated again only when a pixel of its 3x3 neighbourhood moved: every
+    input of its decision but those (the labels, depths and confidences of the 3x3) lies
+    outside the band and never changes, so otherwise it decides as in the pass before -- to
+    stay."""
+    H, W = moved.shape
+    for i in prange(ys.shape[0]):
+        y = ys[i]
+        x = xs[i]
+        a = False
+        for yy in range(max(0, y - 1), min(H, y + 2)):
+            for xx in range(max(0, x - 1), min(W, x + 2)):
+                a |= moved[yy, xx]
+        act[i] = a
 
 
 def _refine_edges(labels, out, conf, with_conf, lab_img, xl, yl, k_sigma, model, sxf, syf, passes):
@@ -1543,10 +1569,14 @@ def _refine_edges(labels, out, conf, with_conf, lab_img, xl, yl, k_sigma, model,
     nl = np.empty(ys.size, np.int32)
     nz = np.empty(ys.size, np.float32)
     nc = np.empty(ys.size if with_conf else 0, np.float32)
-    for _ in range(passes):
+    act = np.ones(ys.size, np.bool_)
+    moved = np.zeros(labels.shape, np.bool_)
+    for p in range(passes):
+        if p:
+            _edge_active(ys, xs, moved, act)
         _edge_step(labels, out, conf, with_conf, lab_img, xl, yl, ys, xs, band, k_sigma, model, sxf, syf, _EDGE_MARGIN,
-                   _EDGE_WINDOW, nl, nz, nc)
-        _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc)
+                   _EDGE_WINDOW, nl, nz, nc, act)
+        _edge_scatter(labels, out, conf, with_conf, ys, xs, nl, nz, nc, act, moved)
 
 
 # --------------------------------------------------------------------------------------
