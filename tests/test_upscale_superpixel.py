@@ -595,7 +595,7 @@ def test_snap_between_known_answers():
     np.testing.assert_array_equal(run(z, [back, obj, obj, skin], nbs), z)
     np.testing.assert_array_equal(run(z[:2] + [2.0] + z[3:], [back, obj, back, skin], nbs)[1], 1.6)  # no such neighbour
     # slanted surfaces: gentle (within the tolerance) and steep (same colour on both sides)
-    for z in ([2.0, 2.1, 2.2], [2.0, 2.3, 2.6]):
+    for z in ([2.0, 2.05, 2.1], [2.0, 2.3, 2.6]):
         np.testing.assert_array_equal(run(z, [back] * 3, [[1], [0, 2], [1]]), z)
     out = run([np.nan, 2.4, 1.6], [back, gap, skin], [[1], [0, 2], [1]])
     assert np.isnan(out[0]) and out[1] == 2.4
@@ -661,9 +661,9 @@ def _comb(stick=8, gap=11, seed=0, H=216, W=384):
 def test_gaps_between_sticks_snap_to_the_backdrop():
     """Without the snap 90 % of the gaps between the sticks come out between stick and
     backdrop; with it, the superpixels that move land on one of the two surfaces (over 85 %),
-    under 60 % of the gaps stay between (49 %; 75 % when the gap's superpixels, at one mixed
+    under 60 % of the gaps stay between (44 %; 75 % when the gap's superpixels, at one mixed
     depth and colour, held each other as a surface of their own though no footprint of theirs
-    is pure), and a step edge, where nothing lies between, is unchanged."""
+    is pure), and at a step edge it only moves what lay between onto a surface."""
     rgb, cap, gaps = _comb()
     off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, snap=False)
     on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)  # the default
@@ -677,7 +677,11 @@ def test_gaps_between_sticks_snap_to_the_backdrop():
     assert between(off)[gaps].mean() > 0.85 and between(on)[gaps].mean() < 0.6
     assert between(on).mean() < between(off).mean() - 0.02
     rgb, tof, _ = _offset_step(noise=0.01)
-    np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel"), upscale(rgb, tof, method="superpixel", snap=False))
+    on, off = upscale(rgb, tof, method="superpixel"), upscale(rgb, tof, method="superpixel", snap=False)
+    # at the step the snap only moves what lay between (a superpixel at 2.88 m) onto a surface
+    changed = on != off
+    assert changed.mean() < 0.01 and not _in_between(on, 0.05)[changed].any()
+    assert _in_between(on, 0.05).sum() < _in_between(off, 0.05).sum()
     assert PAPER["snap"] is False
     for bad in (1, "yes"):
         with pytest.raises(ParameterError, match="snap"):

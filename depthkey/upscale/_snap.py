@@ -41,8 +41,11 @@ from numba import njit, prange
 
 __all__ = ["snap_between", "measured"]
 
-#: Depth tolerance of "nearer" / "farther", in noise stds ``sigma_rel * z``.
-SNAP_SIGMAS = 3.0
+#: Depth tolerance of "nearer" / "farther" (and of one depth in a pure footprint), in noise
+#: stds ``sigma_rel * z`` of one ToF sample. The superpixels' depths average several samples,
+#: so they scatter less than that; 1.5 found more of the in-between superpixels than 2 or 3 on
+#: every benchmark set (primary, re-simulated, noisy inputs) at the same NADEC and smooth RMSE.
+SNAP_SIGMAS = 1.5
 #: Largest colour distance (CIE L*a*b*, Euclidean) to the side a superpixel snaps to.
 SNAP_COLOUR = 8.0
 #: The snapped-to side's colour distance must be below this share of the other side's.

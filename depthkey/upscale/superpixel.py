@@ -112,7 +112,7 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     A region narrower than a ToF footprint -- the backdrop seen between the fingers of a hand,
     a gap between two sticks -- has no sample of its own: its superpixels take a mixture of
     the surfaces around it, a depth between them that belongs to nothing. A superpixel that
-    lies between its neighbours (one nearer and one farther by more than three noise stds)
+    lies between its neighbours (one nearer and one farther by more than 1.5 noise stds)
     and matches one side clearly in colour (mean L*a*b* within 8 of it, the other side beyond
     8 and at least twice as far) takes that side's depth, its surface moved as a whole, unless
     its depth was measured (it covers a pixel of a pure footprint, all of one depth and colour,
