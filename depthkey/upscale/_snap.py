@@ -39,13 +39,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["snap_between", "measured"]
+__all__ = ["snap_between", "measured", "SNAP_SIGMAS", "SNAP_SIGMAS_SMOOTH"]
 
 #: Depth tolerance of "nearer" / "farther" (and of one depth in a pure footprint), in noise
-#: stds ``sigma_rel * z`` of one ToF sample. The superpixels' depths average several samples,
-#: so they scatter less than that; 1.5 found more of the in-between superpixels than 2 or 3 on
-#: every benchmark set (primary, re-simulated, noisy inputs) at the same NADEC and smooth RMSE.
-SNAP_SIGMAS = 1.5
+#: stds ``sigma_rel * z`` of one ToF sample, for the superpixels' own estimates (a mode of a
+#: few samples each).
+SNAP_SIGMAS = 3.0
+#: The same for surfaces smoothed over the superpixel graph (``surface="graph"``): each
+#: averages several superpixels' samples, so they scatter less; 1.5 found more of the
+#: in-between superpixels than 2 or 3 on every benchmark set (primary, re-simulated, noisy
+#: inputs) at the same NADEC and smooth RMSE, where on the paper's constant modes it moved
+#: noise (NADEC of the paper + snap 0.63 -> 0.89 %).
+SNAP_SIGMAS_SMOOTH = 1.5
 #: Largest colour distance (CIE L*a*b*, Euclidean) to the side a superpixel snaps to.
 SNAP_COLOUR = 8.0
 #: The snapped-to side's colour distance must be below this share of the other side's.

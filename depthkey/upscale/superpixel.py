@@ -112,7 +112,7 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     A region narrower than a ToF footprint -- the backdrop seen between the fingers of a hand,
     a gap between two sticks -- has no sample of its own: its superpixels take a mixture of
     the surfaces around it, a depth between them that belongs to nothing. A superpixel that
-    lies between its neighbours (one nearer and one farther by more than 1.5 noise stds)
+    lies between its neighbours (one nearer and one farther by more than 1.5 noise stds; 3 when the surfaces are not smoothed over the graph)
     and matches one side clearly in colour (mean L*a*b* within 8 of it, the other side beyond
     8 and at least twice as far) takes that side's depth, its surface moved as a whole, unless
     its depth was measured (it covers a pixel of a pure footprint, all of one depth and colour,
@@ -159,7 +159,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from ._snap import measured, snap_between
+from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, measured, snap_between
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -2210,8 +2210,9 @@ def superpixel(
                              graph_iterations)
     if snap:
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
-        held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL)
-        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, measured=held, min_tol=_MIN_TOL) - z0
+        sig = SNAP_SIGMAS_SMOOTH if surface == "graph" else SNAP_SIGMAS
+        held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL, sigmas=sig)
+        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, measured=held, min_tol=_MIN_TOL, sigmas=sig) - z0
         _move_surfaces(model, np.where(np.isfinite(dz), dz, 0.0))
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
