@@ -109,21 +109,22 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     depth, now lie at its 3.0 m instead of the mixed 2.9 m that fell inside the actor's
     interval -- both wrong for a strand, only one counted.
 ``snap=True``
-    A region narrower than a ToF footprint -- the backdrop seen between the fingers of a hand,
-    a gap between two sticks -- has no sample of its own: its superpixels take a mixture of
-    the surfaces around it, a depth between them that belongs to nothing. A superpixel that
-    lies between its neighbours (one nearer and one farther by more than 1.5 noise stds; 3 when the surfaces are not smoothed over the graph)
-    and matches one side clearly in colour (mean L*a*b* within 8 of it, the other side beyond
-    8 and at least twice as far) takes that side's depth, its surface moved as a whole, unless
-    its depth was measured (it covers a pixel of a pure footprint, all of one depth and colour,
-    or neighbours such a superpixel at its depth and colour) and a neighbour at that depth is
-    clearer still in colour (then it is an object of its own between two others); Jacobi rounds let a chain of such superpixels snap from the end that
-    touches the surface (:mod:`depthkey.upscale._snap`). It works on the per-superpixel
+    A region narrower than a ToF footprint -- the backdrop seen between the fingers of a hand, a
+    gap between two sticks -- has no sample of its own: its superpixels take a mixture of the
+    surfaces around it, a depth between them that belongs to nothing. A superpixel that lies
+    between its neighbours (one nearer and one farther by more than 1.5 noise stds; 3 when the
+    surfaces are not smoothed over the graph) and matches one side clearly in colour (mean
+    L*a*b* within 8 of it, the other side beyond 8 and at least twice as far) takes that side's
+    depth, its surface moved as a whole, unless its depth was measured (it covers a pixel of a
+    pure footprint, all of one depth and colour, or neighbours such a superpixel at its depth
+    and colour) and a neighbour at that depth is clearer still in colour (then it is an object
+    of its own between two others); Jacobi rounds let a chain of such superpixels snap from the
+    end that touches the surface (:mod:`depthkey.upscale._snap`). It works on the per-superpixel
     surfaces before they are painted: no pass over the pixels, in the full setting and the
-    preview (about 5 ms a 1080p frame). On the benchmark: the orphans of the primary scenes 1.41
-    -> 1.24 % (the sample plate's 4.7 -> 4.0 %), 1.45 -> 1.24 % on the re-simulated captures,
-    and 10 % fewer wrong key pixels on the sample plate; NADEC and smooth RMSE unchanged within
-    0.01.
+    preview (about 3 ms a 1080p frame). On the benchmark: the orphans of the primary scenes 1.41
+    -> 1.08 % (the sample plate's 4.7 -> 3.8 %), 1.45 -> 1.16 % on the re-simulated captures,
+    0.90 -> 0.83 % on the noisy inputs, and 11 % fewer wrong key pixels on the sample plate;
+    NADEC and smooth RMSE unchanged within 0.01.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
