@@ -633,7 +633,7 @@ def test_snap_holds_only_measured_surfaces():
     n_g = np.array([1, 3, 2, 2], np.int32)
     np.testing.assert_array_equal(snap_between(zg, mg, (nbg, n_g), 0.02), zg)  # all measured: they hold each other
     held = np.array([True, False, False, True])
-    np.testing.assert_array_equal(snap_between(zg, mg, (nbg, n_g), 0.02, measured=held), [3.0, 3.0, 3.0, 1.6])
+    np.testing.assert_array_equal(snap_between(zg, mg, (nbg, n_g), 0.02, held=held), [3.0, 3.0, 3.0, 1.6])
 
 
 def _comb(stick=8, gap=11, seed=0, H=216, W=384):

@@ -9,29 +9,32 @@ colour says where such a superpixel belongs: the backdrop seen between two finge
 backdrop's colour, not the skin's.
 
 A superpixel *lies between* when at least one of its adjacent superpixels is nearer by more
-than the tolerance (``SNAP_SIGMAS`` noise stds ``sigma_rel * z``, 2 mm at least) and at
-least one is farther by more than it. Among the nearer ones and among the farther ones, the one nearest
-in mean L*a*b* colour is each side's candidate. The superpixel snaps to a side's candidate
-when that candidate's colour is within ``SNAP_COLOUR`` of its own, the other side's is
-beyond it, and the match is nearer than ``SNAP_RATIO`` times the other side's -- a clear
-colour match on one side only (on a steep slope of one texture both sides look alike) --
-unless its own depth was measured and one of its neighbours at that depth (within the
-tolerance) is nearer in colour still, by the same ratio: then the superpixel is part of a
-surface of its own colour at that depth (an object between two others, whose colour happens
-to resemble one of them), not a gap. A superpixel's depth is *measured* when it covers a
-pixel of a ToF footprint whose superpixels all lie within the tolerance of one depth and
-within ``SNAP_COLOUR`` of one colour in each L*a*b* channel (a pure sample of one surface),
-or when it is a neighbour at the depth and within ``SNAP_COLOUR`` of the colour of such a
-superpixel (one hop, so that a narrow arm of a measured object keeps its depth). A run of
-gap superpixels none of whose footprints is pure is mixed through and through: its
-superpixels at one depth and colour do not hold each other, and it snaps. It then takes the candidate's depth at the centroid, its surface moved as a whole (its
-shape kept). Rounds are Jacobi steps, so a chain of in-between superpixels (a gap between two
-fingers, several superpixels long) snaps from its end that touches the surface inwards, one
-superpixel a round, for ``SNAP_ROUNDS`` rounds.
+than the tolerance (``SNAP_SIGMAS_SMOOTH`` noise stds ``sigma_rel * z`` for surfaces
+smoothed over the superpixel graph, ``SNAP_SIGMAS`` for the superpixels' own modes; 2 mm at
+least) and at least one is farther by more than it. Among the nearer ones and among the
+farther ones, the one nearest in mean L*a*b* colour is each side's candidate. The superpixel
+snaps to a side's candidate when that candidate's colour is within ``SNAP_COLOUR`` of its
+own, the other side's is beyond it, and the match is nearer than ``SNAP_RATIO`` times the
+other side's -- a clear colour match on one side only (on a steep slope of one texture both
+sides look alike) -- unless its own depth was measured and one of its neighbours at that
+depth (within the tolerance) is nearer in colour still, by the same ratio: then the
+superpixel is part of a surface of its own colour at that depth (an object between two
+others, whose colour happens to resemble one of them), not a gap. A superpixel's depth is
+*measured* when it covers a pixel of a ToF footprint whose superpixels all lie within the
+tolerance of one depth and within ``SNAP_COLOUR`` of one colour in each L*a*b* channel (a
+pure sample of one surface), or when it is a neighbour at the depth and within
+``SNAP_COLOUR`` of the colour of such a superpixel (one hop, so that a narrow arm of a
+measured object keeps its depth). A run of gap superpixels none of whose footprints is pure
+is mixed through and through: its superpixels at one depth and colour do not hold each
+other, and it snaps. It then takes the candidate's depth at the centroid, its surface moved
+as a whole (its shape kept). Rounds are Jacobi steps, so a chain of in-between superpixels
+(a gap between two fingers, several superpixels long) snaps from its end that touches the
+surface inwards, one superpixel a round, for ``SNAP_ROUNDS`` rounds.
 
 Every snapped depth is one a neighbour measured: nothing is invented, and a superpixel whose
 colour does not decide (similar to both sides, or to neither) keeps its estimate. It works on
-the per-superpixel surfaces before they are painted, so it costs no pass over the pixels.
+the per-superpixel surfaces before they are painted: one read of the label map finds the pure
+footprints, and no output pixel is visited.
 """
 
 from __future__ import annotations
@@ -238,7 +241,7 @@ def measured(z, mlab, labels, sample_shape, adjacency, sigma_rel, *, min_tol=0.0
                      float(min_tol), float(colour))
 
 
-def snap_between(z, mlab, adjacency, sigma_rel, *, measured=None, min_tol=0.002, sigmas=SNAP_SIGMAS,
+def snap_between(z, mlab, adjacency, sigma_rel, *, held=None, min_tol=0.002, sigmas=SNAP_SIGMAS,
                  colour=SNAP_COLOUR, ratio=SNAP_RATIO, rounds=SNAP_ROUNDS):
     """The depth every superpixel snaps to (module notes): ``(n,)`` float64, ``z`` where it
     does not snap.
@@ -256,14 +259,14 @@ def snap_between(z, mlab, adjacency, sigma_rel, *, measured=None, min_tol=0.002,
         The ToF's relative noise.
     min_tol : float
         The smallest depth tolerance, metres.
-    measured : (n,) bool, optional
+    held : (n,) bool, optional
         Whose depth was measured (:func:`measured`); only those can be held by a neighbour at
         their depth (a surface of their own). Default: every superpixel's.
     sigmas, colour, ratio, rounds
         :data:`SNAP_SIGMAS`, :data:`SNAP_COLOUR`, :data:`SNAP_RATIO`, :data:`SNAP_ROUNDS`.
     """
     nb, n_nb = adjacency
-    wide = np.ones(len(z), np.bool_) if measured is None else np.ascontiguousarray(measured, np.bool_)
+    wide = np.ones(len(z), np.bool_) if held is None else np.ascontiguousarray(held, np.bool_)
     return _snap(np.ascontiguousarray(z, np.float64), np.ascontiguousarray(mlab, np.float64), np.ascontiguousarray(nb),
                  np.ascontiguousarray(n_nb), float(sigmas * sigma_rel), float(min_tol), float(colour), float(ratio),
                  int(rounds), wide)

@@ -120,11 +120,11 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     and colour) and a neighbour at that depth is clearer still in colour (then it is an object
     of its own between two others); Jacobi rounds let a chain of such superpixels snap from the
     end that touches the surface (:mod:`depthkey.upscale._snap`). It works on the per-superpixel
-    surfaces before they are painted: no pass over the pixels, in the full setting and the
-    preview (about 3 ms a 1080p frame). On the benchmark: the orphans of the primary scenes 1.41
-    -> 1.08 % (the sample plate's 4.7 -> 3.8 %), 1.45 -> 1.16 % on the re-simulated captures,
-    0.90 -> 0.83 % on the noisy inputs, and 11 % fewer wrong key pixels on the sample plate;
-    NADEC and smooth RMSE unchanged within 0.01.
+    surfaces before they are painted (one read of the label map finds the pure footprints), in
+    the full setting and the preview (about 3 ms a 1080p frame). On the benchmark: the orphans
+    of the primary scenes 1.41 -> 1.08 % (the sample plate's 4.7 -> 3.8 %), 1.45 -> 1.16 % on
+    the re-simulated captures, 0.90 -> 0.83 % on the noisy inputs, and 11 % fewer wrong key
+    pixels on the sample plate; NADEC and smooth RMSE unchanged within 0.01.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -2213,7 +2213,7 @@ def superpixel(
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
         sig = SNAP_SIGMAS_SMOOTH if surface == "graph" else SNAP_SIGMAS
         held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL, sigmas=sig)
-        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, measured=held, min_tol=_MIN_TOL, sigmas=sig) - z0
+        dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, held=held, min_tol=_MIN_TOL, sigmas=sig) - z0
         _move_surfaces(model, np.where(np.isfinite(dz), dz, 0.0))
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
     if ambiguous == "split" and (status == _BIMODAL).any():
