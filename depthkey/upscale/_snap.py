@@ -42,7 +42,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["snap_between", "measured", "SNAP_SIGMAS", "SNAP_SIGMAS_SMOOTH"]
+from depthkey.facets import noise_tolerance
+
+__all__ = ["snap_between", "measured", "lab_dist2", "SNAP_SIGMAS", "SNAP_SIGMAS_SMOOTH"]
 
 #: Depth tolerance of "nearer" / "farther" (and of one depth in a pure footprint), in noise
 #: stds ``sigma_rel * z`` of one ToF sample, for the superpixels' own estimates (a mode of a
@@ -62,8 +64,17 @@ SNAP_RATIO = 0.5
 SNAP_ROUNDS = 6
 
 
+@njit(cache=True, inline="always")
+def lab_dist2(mlab, p, q):  # pragma: no cover - numba
+    """Squared Euclidean distance of the mean L*a*b* colours of superpixels ``p`` and ``q``."""
+    d0 = mlab[p, 0] - mlab[q, 0]
+    d1 = mlab[p, 1] - mlab[q, 1]
+    d2 = mlab[p, 2] - mlab[q, 2]
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
 @njit(cache=True)
-def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # pragma: no cover - numba
+def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, held):  # pragma: no cover - numba
     n = z.size
     cur = z.copy()
     new = z.copy()
@@ -82,7 +93,7 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # 
             zi = cur[i]
             if not np.isfinite(zi):
                 continue
-            tol = max(tol_rel * zi, min_tol)
+            tol = noise_tolerance(zi, tol_rel, min_tol)
             near = False
             far = False
             for t in range(n_nb[i]):  # most superpixels have no nearer or no farther neighbour
@@ -101,10 +112,7 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # 
                 zj = cur[j]
                 if not np.isfinite(zj):
                     continue
-                d0 = mlab[i, 0] - mlab[j, 0]
-                d1 = mlab[i, 1] - mlab[j, 1]
-                d2 = mlab[i, 2] - mlab[j, 2]
-                d = d0 * d0 + d1 * d1 + d2 * d2
+                d = lab_dist2(mlab, i, j)
                 if zj < zi - tol:
                     if d < dn:
                         dn = d
@@ -117,7 +125,7 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, wide):  # 
                     ds = d
             if jn < 0 or jf < 0:
                 continue
-            if wide[i] and ds <= r2 * min(dn, df):  # measured, and a neighbour at its depth clearly nearer in colour
+            if held[i] and ds <= r2 * min(dn, df):  # measured, and a neighbour at its depth clearly nearer in colour
                 continue
             if dn < c2 and dn < r2 * df and df > c2:
                 new[i] = cur[jn]
@@ -179,8 +187,8 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
                     hi2 = max(hi2, mlab[k, 2])
                     # the ranges only grow (and the tolerance only shrinks with zlo): the
                     # first label that breaks them decides
-                    pure = (np.isfinite(zk) and zhi - zlo < max(tol_rel * zlo, min_tol) and hi0 - lo0 < colour
-                            and hi1 - lo1 < colour and hi2 - lo2 < colour)
+                    pure = (np.isfinite(zk) and zhi - zlo < noise_tolerance(zlo, tol_rel, min_tol)
+                            and hi0 - lo0 < colour and hi1 - lo1 < colour and hi2 - lo2 < colour)
                     if not pure:
                         break
                 if not pure:
@@ -201,15 +209,12 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
     for i in range(n):
         if wide[i] or not np.isfinite(z[i]):
             continue
-        tol = max(tol_rel * z[i], min_tol)
+        tol = noise_tolerance(z[i], tol_rel, min_tol)
         for t in range(n_nb[i]):
             k = nb[i, t]
             if not wide[k] or abs(z[k] - z[i]) >= tol:
                 continue
-            d0 = mlab[i, 0] - mlab[k, 0]
-            d1 = mlab[i, 1] - mlab[k, 1]
-            d2 = mlab[i, 2] - mlab[k, 2]
-            if d0 * d0 + d1 * d1 + d2 * d2 < c2:
+            if lab_dist2(mlab, i, k) < c2:
                 out[i] = True
                 break
     return out
@@ -266,7 +271,7 @@ def snap_between(z, mlab, adjacency, sigma_rel, *, held=None, min_tol=0.002, sig
         :data:`SNAP_SIGMAS`, :data:`SNAP_COLOUR`, :data:`SNAP_RATIO`, :data:`SNAP_ROUNDS`.
     """
     nb, n_nb = adjacency
-    wide = np.ones(len(z), np.bool_) if held is None else np.ascontiguousarray(held, np.bool_)
+    held = np.ones(len(z), np.bool_) if held is None else np.ascontiguousarray(held, np.bool_)
     return _snap(np.ascontiguousarray(z, np.float64), np.ascontiguousarray(mlab, np.float64), np.ascontiguousarray(nb),
                  np.ascontiguousarray(n_nb), float(sigmas * sigma_rel), float(min_tol), float(colour), float(ratio),
-                 int(rounds), wide)
+                 int(rounds), held)

@@ -160,7 +160,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, measured, snap_between
+from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -1625,14 +1625,6 @@ def _heap_pop(key, a, b, n):
 
 
 @njit(cache=True)
-def _lab_dist(mlab, p, q):
-    d0 = mlab[p, 0] - mlab[q, 0]
-    d1 = mlab[p, 1] - mlab[q, 1]
-    d2 = mlab[p, 2] - mlab[q, 2]
-    return d0 * d0 + d1 * d1 + d2 * d2
-
-
-@njit(cache=True)
 def _grow_novote(status, nb, n_nb, mlab, model):  # pragma: no cover - numba
     """Seeded region growing on the superpixel adjacency graph (Prim order by colour).
 
@@ -1656,7 +1648,7 @@ def _grow_novote(status, nb, n_nb, mlab, model):  # pragma: no cover - numba
         for u in range(n_nb[lab]):
             o = nb[lab, u]
             if status[o] == _OK and hn < cap:
-                hn = _heap_push(key, ha, hb, hn, _lab_dist(mlab, lab, o), lab, o)
+                hn = _heap_push(key, ha, hb, hn, lab_dist2(mlab, lab, o), lab, o)
     while hn > 0:
         _, lab, src, hn = _heap_pop(key, ha, hb, hn)
         if done[lab]:
@@ -1667,7 +1659,7 @@ def _grow_novote(status, nb, n_nb, mlab, model):  # pragma: no cover - numba
         for u in range(n_nb[lab]):
             o = nb[lab, u]
             if status[o] == _NOVOTE and not done[o] and hn < cap:
-                hn = _heap_push(key, ha, hb, hn, _lab_dist(mlab, o, lab), o, src)
+                hn = _heap_push(key, ha, hb, hn, lab_dist2(mlab, o, lab), o, src)
     return done
 
 
