@@ -168,7 +168,7 @@ def test_bimodal_superpixel_is_split_at_the_colour_edge():
     assert _edge_error(d, 101).max() <= 1
     assert not _in_between(d, 0.02).any()
     for mode in ("off", "grow"):  # grow only fills superpixels without votes (and no pixel edges)
-        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode, refine_edges=0)
+        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode, refine_edges=0, coverage=False)
         assert len(np.unique(one[:, 84:120].round(3))) == 1, mode  # one value for the superpixel
     # the default, "auto", splits superpixels this large (48 ToF pixels each)
     np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel", labels=labels), d)
@@ -182,7 +182,7 @@ def test_pixel_edges_move_to_the_colour_edge():
     x = np.arange(W)[None, :] * np.ones((H, 1), int)
     labels = np.where(x < 99, 0, 1).astype(np.int32)
     before = labels.copy()
-    off = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=0)
+    off = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=0, coverage=False)
     assert (_edge_error(off, 101) == 2).all()
     d, lab_out, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_labels=True, return_confidence=True)
     assert (_edge_error(d, 101) == 0).all()  # two passes (the default): two pixels
@@ -190,7 +190,7 @@ def test_pixel_edges_move_to_the_colour_edge():
     np.testing.assert_array_equal(lab_out, np.where(x < 101, 0, 1))  # the pixels joined superpixel 0
     np.testing.assert_array_equal(conf[:, 99:101], conf[:, 98:99].repeat(2, 1))  # and took its confidence
     np.testing.assert_array_equal(labels, before)  # the caller's labels are not modified
-    one = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=1)
+    one = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=1, coverage=False)
     assert (_edge_error(one, 101) == 1).all()  # one pixel per pass
 
 
@@ -686,3 +686,80 @@ def test_gaps_between_sticks_snap_to_the_backdrop():
     for bad in (1, "yes"):
         with pytest.raises(ParameterError, match="snap"):
             upscale(rgb, tof, method="superpixel", snap=bad)
+
+
+# ---- coverage: the flying samples' readings fix the share of each side in their footprints
+
+
+def _coverage_scene(true_edge=13, painted_edge=10, coloured=True, F=1.0, B=2.0, fp=8, h=4, w=4):
+    """A vertical step (F left of ``true_edge``, B right of it) seen by h x w samples of
+    fp x fp pixels; the readings mix the true coverage (weights 1 / z^2); the painted output
+    has its edge at ``painted_edge``. Colour red for the truth's F, blue for its B."""
+    H, W = h * fp, w * fp
+    xs = np.arange(W)
+    truth = np.where(xs < true_edge, F, B).astype(np.float32)[None, :].repeat(H, 0)
+    painted = np.where(xs < painted_edge, F, B).astype(np.float32)[None, :].repeat(H, 0)
+    wt = 1.0 / truth.astype(np.float64) ** 2
+    reading = ((truth * wt).reshape(h, fp, w, fp).sum((1, 3)) / wt.reshape(h, fp, w, fp).sum((1, 3)))
+    lab = np.zeros((H, W, 3), np.float32)
+    lab[..., 0] = 50.0
+    if coloured:
+        lab[..., 1] = np.where(truth == F, 60.0, -20.0)
+        lab[..., 2] = np.where(truth == F, 40.0, -60.0)
+    labels = np.where(painted == F, 0, 1).astype(np.int32)
+    return truth, painted, reading, lab, labels
+
+
+def test_coverage_moves_a_misplaced_edge_to_the_share_the_reading_measured():
+    from depthkey.upscale._coverage import coverage_consistent
+
+    truth, out, reading, lab, labels = _coverage_scene()
+    conf = np.where(out == 1.0, 0.9, 0.4).astype(np.float32)
+    n = coverage_consistent(out, reading, 0.0005, lab, labels=labels, conf=conf)
+    # sample column 1 (pixels 8..15) reads 5/8 of F: columns 10..12 join F, in every row (the
+    # nearest bound of the reading's noise interval is met: at 0.05 % noise that is 40 of 64)
+    assert n == 3 * out.shape[0]
+    np.testing.assert_array_equal(out, truth)
+    assert (labels[:, :13] == 0).all() and (labels[:, 13:] == 1).all()
+    assert (conf[:, :13] == np.float32(0.9)).all() and (conf[:, 13:] == np.float32(0.4)).all()
+    # the other way round: F painted too far right
+    truth, out, reading, lab, _ = _coverage_scene(true_edge=10, painted_edge=14)
+    assert coverage_consistent(out, reading, 0.0005, lab) == 4 * out.shape[0]
+    np.testing.assert_array_equal(out, truth)
+    # at 0.5 % noise the move stops at the interval's bound: one pixel short in some rows
+    truth, out, reading, lab, _ = _coverage_scene()
+    n = coverage_consistent(out, reading, 0.005, lab)
+    assert 2 * out.shape[0] < n < 3 * out.shape[0]
+    assert not ((out != truth) & (truth == 2.0)).any()  # never a wrong pixel moved
+
+
+def test_coverage_leaves_footprints_alone_that_agree_or_whose_colour_does_not_say():
+    from depthkey.upscale._coverage import coverage_consistent
+
+    truth, out, reading, lab, _ = _coverage_scene(painted_edge=13)
+    before = out.copy()
+    assert coverage_consistent(out, reading, 0.005, lab) == 0  # the painting agrees with the readings
+    np.testing.assert_array_equal(out, before)
+    # one pixel column off is 1/8 of the footprint: within the readings' noise at 6 %
+    _, out, reading, lab, _ = _coverage_scene(painted_edge=12)
+    before = out.copy()
+    assert coverage_consistent(out, reading, 0.06, lab) == 0
+    np.testing.assert_array_equal(out, before)
+    # the count alone never moves a pixel: one colour on both sides
+    _, out, reading, lab, _ = _coverage_scene(coloured=False)
+    before = out.copy()
+    assert coverage_consistent(out, reading, 0.005, lab) == 0
+    np.testing.assert_array_equal(out, before)
+    # invalid readings are no measurement
+    _, out, reading, lab, _ = _coverage_scene()
+    before = out.copy()
+    assert coverage_consistent(out, np.full_like(reading, np.nan), 0.005, lab) == 0
+    np.testing.assert_array_equal(out, before)
+
+
+def test_coverage_keeps_a_right_edge_and_is_off_in_the_paper():
+    rgb, tof, gt = _offset_step()
+    on = upscale(rgb, tof, method="superpixel")
+    off = upscale(rgb, tof, method="superpixel", coverage=False)
+    np.testing.assert_array_equal(on, off)  # the edge is at the colour edge: the readings agree
+    assert PAPER["coverage"] is False

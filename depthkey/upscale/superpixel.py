@@ -125,6 +125,19 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     of the primary scenes 1.41 -> 1.08 % (the sample plate's 4.7 -> 3.8 %), 1.45 -> 1.16 % on
     the re-simulated captures, 0.90 -> 0.83 % on the noisy inputs, and 11 % fewer wrong key
     pixels on the sample plate; NADEC and smooth RMSE unchanged within 0.01.
+``coverage=True``
+    A flying ToF sample is a measurement too: its mixed reading says what share of its
+    footprint lies on the nearer of the two surfaces around it (to first order in the phase
+    difference, the mean of the two depths weighted by coverage / z^2). Where the painted
+    footprint holds a share outside the reading's noise interval (two noise stds) -- a
+    superpixel straddling a finger, the rim of an object against a backdrop of like colour --
+    the pixels of the surplus side that are nearest in colour to the other side (and nearer to
+    it than to their own) change sides, up to the share the reading allows; each takes the
+    depth, superpixel and confidence of the nearest pixel of its new side
+    (:mod:`depthkey.upscale._coverage`). Samples whose window holds depths less than six noise
+    stds apart are left alone. Last step, in the full setting and the preview (about 2 ms a
+    1080p frame). On the benchmark: NADEC 0.553 -> 0.547 % on the primary scenes, 0.640 ->
+    0.629 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -161,6 +174,7 @@ from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
+from ._coverage import coverage_consistent
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -198,7 +212,7 @@ SPLIT_FOOTPRINTS = 4.0
 ITERATIONS = {"slic": 5}
 
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
-             thin=False, snap=False)
+             thin=False, snap=False, coverage=False)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
@@ -1887,6 +1901,7 @@ def superpixel(
     refine_edges: int | None = None,
     thin: bool | None = None,
     snap: bool = True,
+    coverage: bool = True,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -1898,7 +1913,7 @@ def superpixel(
 
     The defaults are the extended method (module notes); ``**PAPER`` (``surface="constant",
     votes="base", reject_flying=False, ambiguous="off", neighbours=0, refine_edges=0, thin=False,
-    snap=False``) is the plain method of the paper.
+    snap=False, coverage=False``) is the plain method of the paper.
 
     Parameters
     ----------
@@ -1982,6 +1997,10 @@ def superpixel(
     snap : bool
         In-between superpixels with a clear colour match on one side take that side's depth
         (module notes, :mod:`depthkey.upscale._snap`). Default True (off in :data:`PAPER`).
+    coverage : bool
+        Pixels of mixed footprints change sides where the painted share of the nearer surface
+        disagrees with the flying sample's reading and the colour says which pixels (module
+        notes, :mod:`depthkey.upscale._coverage`). Default True (off in :data:`PAPER`).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
         without the connectivity step, no support ring, no edge refinement, no thin-structure
@@ -2068,6 +2087,7 @@ def superpixel(
         thin = PREVIEW["thin"] if preview else scale == 1
     thin = _bool("thin", thin)
     snap = _bool("snap", snap)
+    coverage = _bool("coverage", coverage)
     if thin and scale > 1:
         raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
@@ -2109,7 +2129,7 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap
+    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap or coverage
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -2220,10 +2240,13 @@ def superpixel(
                              (nb, n_nb))
         _move_surfaces(model, shifts)  # the surfaces follow (the edge refinement evaluates them)
 
+    if given_labels and (refine_edges or (coverage and ws == 1)):  # the caller's array: never modified
+        labels = labels.copy()
     if refine_edges:
-        if given_labels:  # the caller's array: never modified
-            labels = labels.copy()
         _refine_edges(labels, out, conf, return_confidence, lab_img, xl, yl, k_sigma, model, sxf, syf, refine_edges)
+    if coverage:
+        coverage_consistent(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
+                            conf=conf if return_confidence else None, xw=xw, yw=yw)
 
     mask = far_mask_hr(far, (H, W))
     if mask is not None:
