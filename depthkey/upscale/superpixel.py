@@ -136,8 +136,9 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     depth, superpixel and confidence of the nearest pixel of its new side
     (:mod:`depthkey.upscale._coverage`). Samples whose window holds depths less than six noise
     stds apart are left alone. Last step, in the full setting and the preview (about 2 ms a
-    1080p frame). On the benchmark: NADEC 0.553 -> 0.547 % on the primary scenes, 0.640 ->
-    0.629 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm.
+    1080p frame). On the benchmark: NADEC 0.553 -> 0.548 % on the primary scenes, 0.640 ->
+    0.628 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm;
+    wrong key pixels on the sample plate 0.249 -> 0.221 %; orphans unchanged (1.08 %).
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
