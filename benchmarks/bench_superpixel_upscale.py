@@ -10,9 +10,9 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
-      correction), ``default-snap`` (without the snap of in-between superpixels), ``default-coverage``
-      (without the footprints' coverage check) and
-      ``preview`` (``preview=True``); every superpixel row gets the ToF's confidence, as the
+      correction), ``default-snap`` (without the snap of in-between superpixels),
+      ``default-coverage`` (without the footprints' coverage check) and ``preview``
+      (``preview=True``); every superpixel row gets the ToF's confidence, as the
       pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
@@ -631,7 +631,8 @@ def main(argv=None) -> int:
         "footprints moved to the side the flying sample's reading asks for (`coverage=True`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
         "more, so not at this count), `default+split` adds the split, `default-thin` leaves out the thin-structure "
-        "correction, `default-snap` the snap and `default-coverage` the coverage check. Every superpixel row but `paper` gets the "
+        "correction, `default-snap` the snap and `default-coverage` the coverage check. Every superpixel row but "
+        "`paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
         "a plate's: samples below 0.5 between two surfaces are flying. key err % = pixels of the sample plate whose "
         f"hard key `key_depth(depth, near={KEY_RANGE['near']}, far={KEY_RANGE['far']})` (the demo's range) differs "
