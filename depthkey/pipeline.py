@@ -15,7 +15,7 @@ from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .frames import expand, split_numbered
-from .register import REGISTER_BASES, Registration, register_depth
+from .register import REGISTER_BASES, Registration, raster_shift, register_depth, shift_raster
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
            "output_paths", "temporal_neighbours", "PlateWindow"]
@@ -171,7 +171,8 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
     if neighbours:
         plate, pool = _pooled(plate, list(neighbours), float(config.temporal_tolerance))
     # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
-    # pre-image in the ToF raster; everything else works on the registered aligned grid
+    # pre-image in the ToF raster; everything else works on the registered aligned grid, or on the
+    # ToF raster itself where that is only translated against the grid (below)
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
     superpixel = config.method == "superpixel"
     reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None,
@@ -182,17 +183,32 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
     else:
         from .upscale import upscale
 
+        rgb, grid, grid_conf = plate.rgb, reg.grid, reg.confidence
+        # a ToF raster translated against the aligned grid (at its scale): upscale the raster
+        # itself against the RGB moved with it, so no footprint moves (register.raster_shift)
+        shift = raster_shift(plate.calib, plate.depth.shape[::-1], plate.rgb_size)
+        if shift is not None and shift != (0, 0):
+            rgb = shift_raster(plate.rgb, *shift)
+            grid = np.where(np.isfinite(plate.depth) & (plate.depth > 0), plate.depth, np.nan).astype(np.float32)
+            if grid_conf is not None:
+                grid_conf = np.where(np.isfinite(grid), np.nan_to_num(plate.confidence.astype(np.float32)), 0.0)
+        else:
+            shift = None
         if superpixel:
             # the sensor's confidence (phasor coherence) flags mixed samples between two surfaces
             params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast),
-                          confidence=reg.confidence, min_confidence=float(config.min_confidence))
+                          confidence=grid_conf, min_confidence=float(config.min_confidence))
             if pool is not None:  # tolerances from the sensor's single-frame noise, not the pooled one's
                 params["sigma_rel"] = pool.sigma_rel
             params.update(config.method_params)
-            depth, labels, confidence = upscale(plate.rgb, reg.grid, method="superpixel", return_labels=True,
+            depth, labels, confidence = upscale(rgb, grid, method="superpixel", return_labels=True,
                                                 return_confidence=True, **params)
         else:
-            depth = upscale(plate.rgb, reg.grid, method=config.method, **config.method_params)
+            depth = upscale(rgb, grid, method=config.method, **config.method_params)
+        if shift is not None:  # back onto the RGB raster
+            depth = shift_raster(depth, -shift[0], -shift[1])
+            labels = None if labels is None else shift_raster(labels, -shift[0], -shift[1])
+            confidence = None if confidence is None else shift_raster(confidence, -shift[0], -shift[1])
     if labels is None and _needs_labels(config):
         from .superpixels import segment
 

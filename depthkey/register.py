@@ -26,7 +26,7 @@ from numba import njit
 from .calib import Calibration
 from .errors import ParameterError
 
-__all__ = ["Registration", "register_depth", "distort", "undistort", "REGISTER_BASES"]
+__all__ = ["Registration", "register_depth", "raster_shift", "shift_raster", "distort", "undistort", "REGISTER_BASES"]
 
 REGISTER_BASES = ("nearest", "bilinear", "bicubic")
 
@@ -152,6 +152,62 @@ def tof_to_rgb_points(calib: Calibration, tof_size, rgb_size, u, v, z=None):
     xd, yd = distort(xr, yr, calib.rgb_distortion)
     px, py = _norm_to_pix(calib.rgb_intrinsics, xd, yd)
     return px, py, zr
+
+
+# ---------------------------------------------------------------------------- translated rasters
+
+
+def raster_shift(calib: Calibration, tof_size, rgb_size) -> tuple[int, int] | None:
+    """Whole RGB pixels by which the ToF raster lies translated against the aligned grid.
+
+    The aligned grid cuts the RGB raster into ``w x h`` cells of ``W / w x H / h`` pixels. On a
+    shared-lens rig whose calibration maps the ToF raster by that same scale plus a translation
+    (``homography`` ``[[W/w, 0, tx], [0, H/h, ty], [0, 0, 1]]`` within 0.1 %, no ToF lens
+    distortion), every sample's footprint is a grid cell moved by ``(tx, ty)`` pixels. The
+    registration's nearest remap onto the grid then moves each measured value by up to half a
+    footprint, and edges with it; upscaling the ToF raster itself against the RGB raster moved by
+    ``(round(tx), round(ty))`` (:func:`shift_raster`) keeps every footprint where it was measured,
+    to within half an RGB pixel.
+
+    Parameters
+    ----------
+    calib : Calibration
+    tof_size, rgb_size : (width, height)
+
+    Returns
+    -------
+    (ox, oy) : tuple of int, or None
+        ``(0, 0)`` for a ``coaxial`` rig (a plain rescale); None when the mapping is anything but
+        a translation at the grid's scale (a rotation, another scale, lens distortion, a two-lens
+        rig): the registered grid is then what there is.
+    """
+    (w, h), (W, H) = (int(v) for v in tof_size), (int(v) for v in rgb_size)
+    if calib.model == "coaxial":
+        return (0, 0)
+    if calib.model != "homography" or (calib.tof_distortion is not None and np.any(calib.tof_distortion)):
+        return None
+    hm = np.asarray(calib.homography, dtype=np.float64)
+    if not np.isfinite(hm).all() or hm[2, 2] == 0:
+        return None
+    hm = hm / hm[2, 2]
+    sx, sy = W / w, H / h
+    tol = 1e-3
+    if (abs(hm[0, 0] - sx) > tol * sx or abs(hm[1, 1] - sy) > tol * sy or abs(hm[0, 1]) > tol * sx
+            or abs(hm[1, 0]) > tol * sy or abs(hm[2, 0]) > tol / W or abs(hm[2, 1]) > tol / H):
+        return None
+    return int(round(hm[0, 2])), int(round(hm[1, 2]))
+
+
+def shift_raster(image: np.ndarray, ox: int, oy: int) -> np.ndarray:
+    """``image[y + oy, x + ox]`` for every pixel, the border rows / columns repeated outside.
+
+    With ``(ox, oy)`` from :func:`raster_shift` the ToF raster is aligned with the shifted RGB
+    raster; ``shift_raster(result, -ox, -oy)`` moves a result made there back.
+    """
+    H, W = image.shape[:2]
+    ys = np.clip(np.arange(H) + int(oy), 0, H - 1)
+    xs = np.clip(np.arange(W) + int(ox), 0, W - 1)
+    return np.ascontiguousarray(np.take(np.take(image, ys, axis=0), xs, axis=1))
 
 
 # ---------------------------------------------------------------------------- dense base

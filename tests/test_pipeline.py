@@ -66,3 +66,27 @@ def test_min_confidence_out_of_range_is_refused(value):
 
     with pytest.raises(ParameterError, match="min_confidence: expected a number from 0 to 1"):
         ProcessConfig(min_confidence=value).validate()
+
+
+def test_a_tof_raster_translated_by_half_a_footprint_keeps_its_footprints():
+    # a post with the backdrop's colour: only the ToF says where it is. The sensor is offset by
+    # half a ToF pixel (6 px), so its footprints cover [12 k + 6, 12 k + 18) and the post, at
+    # [66, 90), fills two of them exactly. Registered onto the aligned grid (cells [12 k, 12 k + 12))
+    # every value would move by half a footprint; the raster's own footprints keep the post.
+    from depthkey.pipeline import process_plate
+    from depthkey.plate import Plate
+
+    W, H, f = 192, 108, 12
+    rng = np.random.default_rng(0)
+    post = np.zeros((H, W), bool)
+    post[:, 66:90] = True
+    rgb = np.empty((H, W, 3), np.float32)
+    rgb[:] = (0.1, 0.2, 0.45)
+    rgb += rng.normal(0, 0.004, rgb.shape).astype(np.float32)
+    gt = np.where(post, 1.5, 3.0).astype(np.float32)
+    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=0.0, offset=(0.5, 0.5), seed=0)
+    assert cap.calib.model == "homography"
+    res = process_plate(Plate(rgb=rgb, depth=cap.depth, calib=cap.calib, confidence=cap.confidence), ProcessConfig())
+    wrong = np.abs(res.depth - gt) > 0.05
+    assert wrong.sum() < 0.1 * post.sum()  # ~5 % (on the registered grid: ~45 %)
+    assert res.labels.shape == (H, W) and res.confidence.shape == (H, W)

@@ -197,3 +197,35 @@ def test_confidence_of_another_shape_is_refused():
     z = np.ones((9, 16), np.float32)
     with pytest.raises(ParameterError, match=r"confidence: expected shape \(9, 16\)"):
         register_depth(z, Calibration(), (192, 108), confidence=np.ones((16, 9)))
+
+
+# ---- ToF rasters translated against the aligned grid
+
+
+def test_raster_shift_is_the_translation_at_the_grids_scale_or_nothing():
+    from depthkey.register import raster_shift
+
+    tof, rgb = (12, 10), (96, 80)
+    assert raster_shift(Calibration(), tof, rgb) == (0, 0)  # coaxial: a plain rescale
+    hm = np.array([[8.0, 0.0, 4.0], [0.0, 8.0, -11.2], [0.0, 0.0, 1.0]])
+    assert raster_shift(Calibration(model="homography", homography=hm), tof, rgb) == (4, -11)
+    assert raster_shift(Calibration(model="homography", homography=2.0 * hm), tof, rgb) == (4, -11)  # scale-free
+    for bad in (np.array([[8.1, 0, 4], [0, 8, 2], [0, 0, 1]]),  # another scale
+                np.array([[8, 0.2, 4], [-0.2, 8, 2], [0, 0, 1]]),  # a rotation
+                np.array([[8, 0, 4], [0, 8, 2], [1e-3, 0, 1]])):  # a perspective term
+        assert raster_shift(Calibration(model="homography", homography=bad.astype(float)), tof, rgb) is None
+    k = np.array([[10.0, 0, 6], [0, 10.0, 5], [0, 0, 1]])
+    distorted = Calibration(model="homography", homography=hm, tof_intrinsics=k, tof_distortion=np.array([-0.1, 0, 0, 0, 0]))
+    assert raster_shift(distorted, tof, rgb) is None
+
+
+def test_shift_raster_moves_and_repeats_the_border():
+    from depthkey.register import shift_raster
+
+    a = np.arange(20).reshape(4, 5)
+    s = shift_raster(a, 2, -1)  # s[y, x] = a[y - 1, x + 2]
+    np.testing.assert_array_equal(s, [[2, 3, 4, 4, 4], [2, 3, 4, 4, 4], [7, 8, 9, 9, 9], [12, 13, 14, 14, 14]])
+    back = shift_raster(s, -2, 1)
+    np.testing.assert_array_equal(back[:3, 2:], a[:3, 2:])  # what was not cut off comes back
+    rgb = np.random.default_rng(0).random((4, 5, 3))
+    np.testing.assert_array_equal(shift_raster(rgb, 1, 0)[:, :4], rgb[:, 1:])
