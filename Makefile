@@ -63,6 +63,7 @@ bench: $(VENV)/.test
 	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/depthkey bench
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixel_upscale.py --seeds 11 12
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_temporal.py
+	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_offset.py
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixels_speed.py --out benchmarks/results/superpixels_speed.md
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_ers_crs_speed.py --out benchmarks/results/ers_crs_speed.md
 	$(PY) benchmarks/bench_deep.py
