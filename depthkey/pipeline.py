@@ -15,7 +15,7 @@ from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .frames import expand, split_numbered
-from .register import REGISTER_BASES, Registration, raster_shift, register_depth, shift_raster
+from .register import REGISTER_BASES, Registration, raster_shift, register_depth, shift_raster, tof_raster_maps
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
            "output_paths", "temporal_neighbours", "PlateWindow"]
@@ -184,16 +184,19 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
         from .upscale import upscale
 
         rgb, grid, grid_conf = plate.rgb, reg.grid, reg.confidence
-        # a ToF raster translated against the aligned grid (at its scale): upscale the raster
-        # itself against the RGB moved with it, so no footprint moves (register.raster_shift)
-        shift = raster_shift(plate.calib, plate.depth.shape[::-1], plate.rgb_size)
-        if shift is not None and shift != (0, 0):
-            rgb = shift_raster(plate.rgb, *shift)
+        # a shared-lens rig whose ToF raster is not a plain rescale of the RGB raster: upscale the
+        # raster itself against the RGB moved (a translation: register.raster_shift) or resampled
+        # (anything else: register.tof_raster_maps) into its geometry, so no footprint moves
+        tof_size = plate.depth.shape[::-1]
+        shift = raster_shift(plate.calib, tof_size, plate.rgb_size)
+        maps = tof_raster_maps(plate.calib, tof_size, plate.rgb_size) if shift is None else None
+        if shift == (0, 0):
+            shift = None
+        if shift is not None or maps is not None:
+            rgb = shift_raster(plate.rgb, *shift) if shift is not None else maps.rgb_to_tof(plate.rgb)
             grid = np.where(np.isfinite(plate.depth) & (plate.depth > 0), plate.depth, np.nan).astype(np.float32)
             if grid_conf is not None:
                 grid_conf = np.where(np.isfinite(grid), np.nan_to_num(plate.confidence.astype(np.float32)), 0.0)
-        else:
-            shift = None
         if superpixel:
             # the sensor's confidence (phasor coherence) flags mixed samples between two surfaces
             params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast),
@@ -205,10 +208,11 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
                                                 return_confidence=True, **params)
         else:
             depth = upscale(rgb, grid, method=config.method, **config.method_params)
-        if shift is not None:  # back onto the RGB raster
-            depth = shift_raster(depth, -shift[0], -shift[1])
-            labels = None if labels is None else shift_raster(labels, -shift[0], -shift[1])
-            confidence = None if confidence is None else shift_raster(confidence, -shift[0], -shift[1])
+        if shift is not None or maps is not None:  # back onto the RGB raster
+            back = (lambda a: shift_raster(a, -shift[0], -shift[1])) if shift is not None else maps.tof_to_rgb
+            depth = back(depth)
+            labels = None if labels is None else back(labels)
+            confidence = None if confidence is None else back(confidence)
     if labels is None and _needs_labels(config):
         from .superpixels import segment
 

@@ -26,7 +26,8 @@ from numba import njit
 from .calib import Calibration
 from .errors import ParameterError
 
-__all__ = ["Registration", "register_depth", "raster_shift", "shift_raster", "distort", "undistort", "REGISTER_BASES"]
+__all__ = ["Registration", "register_depth", "raster_shift", "shift_raster", "TofRasterMaps", "tof_raster_maps",
+           "distort", "undistort", "REGISTER_BASES"]
 
 REGISTER_BASES = ("nearest", "bilinear", "bicubic")
 
@@ -208,6 +209,77 @@ def shift_raster(image: np.ndarray, ox: int, oy: int) -> np.ndarray:
     ys = np.clip(np.arange(H) + int(oy), 0, H - 1)
     xs = np.clip(np.arange(W) + int(ox), 0, W - 1)
     return np.ascontiguousarray(np.take(np.take(image, ys, axis=0), xs, axis=1))
+
+
+@dataclass
+class TofRasterMaps:
+    """Maps between the RGB raster and the *ToF-aligned raster* of a shared-lens rig
+    (:func:`tof_raster_maps`), as pixel indices with centres at integers (``cv2.remap``'s).
+
+    Attributes
+    ----------
+    to_rgb_x, to_rgb_y : (H, W) float32
+        For each pixel of the ToF-aligned raster, its position in the RGB raster (to resample
+        the RGB frame: :meth:`rgb_to_tof`).
+    to_tof_y, to_tof_x : (H, W) int64
+        For each RGB pixel, the nearest pixel of the ToF-aligned raster (to bring a result back:
+        :meth:`tof_to_rgb`), clipped to the raster.
+    """
+
+    to_rgb_x: np.ndarray
+    to_rgb_y: np.ndarray
+    to_tof_y: np.ndarray
+    to_tof_x: np.ndarray
+
+    def rgb_to_tof(self, rgb: np.ndarray) -> np.ndarray:
+        """The RGB frame resampled onto the ToF-aligned raster (bilinear, the border repeated)."""
+        import cv2
+
+        out = cv2.remap(np.ascontiguousarray(rgb, dtype=np.float32), self.to_rgb_x, self.to_rgb_y, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(rgb.shape)
+
+    def tof_to_rgb(self, image: np.ndarray) -> np.ndarray:
+        """A result made on the ToF-aligned raster brought back to the RGB raster (nearest pixel:
+        depths, labels and confidences stay values that were made)."""
+        return np.ascontiguousarray(image[self.to_tof_y, self.to_tof_x])
+
+
+def tof_raster_maps(calib: Calibration, tof_size, rgb_size) -> TofRasterMaps | None:
+    """The maps of a raster in which the ToF's footprints are the aligned grid's cells.
+
+    The upscalers take the aligned grid: sample ``(i, j)`` covers the cell of ``W/w x H/h`` RGB
+    pixels at ``(j W/w, i H/h)``. On a shared-lens rig whose calibration is anything but a plain
+    rescale -- another scale, a rotation, ToF lens distortion -- a measured footprint is not such
+    a cell, and remapping the samples onto the grid (:func:`register_depth`) moves each value by
+    up to half a footprint. The *ToF-aligned raster* has the RGB raster's size, and its pixel
+    ``(x, y)`` shows what the RGB frame sees at ToF coordinate ``((x + 0.5) w / W, (y + 0.5) h / H)``:
+    there the ToF raster itself is the aligned grid. Resample the RGB onto it, upscale the ToF
+    raster against that, and bring the result back (:class:`TofRasterMaps`). For a translation at
+    the grid's scale :func:`raster_shift` does the same without resampling.
+
+    Parameters
+    ----------
+    calib : Calibration
+    tof_size, rgb_size : (width, height)
+
+    Returns
+    -------
+    TofRasterMaps, or None for a two-lens rig (its mapping depends on the depth).
+    """
+    if calib.model not in ("coaxial", "homography"):
+        return None
+    (w, h), (W, H) = (int(v) for v in tof_size), (int(v) for v in rgb_size)
+    sx, sy = W / w, H / h
+    xs = np.arange(W, dtype=np.float64) + 0.5
+    ys = np.arange(H, dtype=np.float64) + 0.5
+    U, V = np.meshgrid(xs / sx, ys / sy)
+    X, Y, _ = tof_to_rgb_points(calib, (w, h), (W, H), U, V)
+    u, v = _rgb_to_tof_maps(calib, (w, h), (W, H), xs, ys)
+    with np.errstate(invalid="ignore"):
+        tx = np.clip(np.floor(np.nan_to_num(u * sx, nan=0.0)), 0, W - 1).astype(np.int64)
+        ty = np.clip(np.floor(np.nan_to_num(v * sy, nan=0.0)), 0, H - 1).astype(np.int64)
+    return TofRasterMaps((X - 0.5).astype(np.float32), (Y - 0.5).astype(np.float32), ty, tx)
 
 
 # ---------------------------------------------------------------------------- dense base

@@ -90,3 +90,10 @@ def test_a_tof_raster_translated_by_half_a_footprint_keeps_its_footprints():
     wrong = np.abs(res.depth - gt) > 0.05
     assert wrong.sum() < 0.1 * post.sum()  # ~5 % (on the registered grid: ~45 %)
     assert res.labels.shape == (H, W) and res.confidence.shape == (H, W)
+    # with a ToF lens distortion too the mapping is no translation: the RGB is resampled into the
+    # ToF's geometry, and the post is kept as well (~5 %; on the registered grid: ~53 %)
+    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=0.0, offset=(0.5, 0.5),
+                       distortion=(-0.02, 0.0, 0.0, 0.0, 0.0), seed=0)
+    assert cap.calib.tof_distortion is not None
+    res = process_plate(Plate(rgb=rgb, depth=cap.depth, calib=cap.calib, confidence=cap.confidence), ProcessConfig())
+    assert (np.abs(res.depth - gt) > 0.05).sum() < 0.1 * post.sum()

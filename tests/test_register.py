@@ -229,3 +229,26 @@ def test_shift_raster_moves_and_repeats_the_border():
     np.testing.assert_array_equal(back[:3, 2:], a[:3, 2:])  # what was not cut off comes back
     rgb = np.random.default_rng(0).random((4, 5, 3))
     np.testing.assert_array_equal(shift_raster(rgb, 1, 0)[:, :4], rgb[:, 1:])
+
+
+def test_tof_raster_maps_of_a_translation_are_the_shift_and_of_a_two_lens_rig_none():
+    from depthkey.register import shift_raster, tof_raster_maps
+
+    tof, rgb_size = (12, 10), (96, 80)
+    hm = np.array([[8.0, 0.0, 4.0], [0.0, 8.0, 2.0], [0.0, 0.0, 1.0]])
+    maps = tof_raster_maps(Calibration(model="homography", homography=hm), tof, rgb_size)
+    y, x = np.mgrid[0:80, 0:96]
+    np.testing.assert_allclose(maps.to_rgb_x, x + 4.0, atol=1e-5)  # ToF-aligned pixel -> RGB pixel
+    np.testing.assert_allclose(maps.to_rgb_y, y + 2.0, atol=1e-5)
+    np.testing.assert_array_equal(maps.to_tof_x, np.clip(x - 4, 0, 95))  # and back
+    np.testing.assert_array_equal(maps.to_tof_y, np.clip(y - 2, 0, 79))
+    rgb = np.random.default_rng(1).random((80, 96, 3)).astype(np.float32)
+    np.testing.assert_allclose(maps.rgb_to_tof(rgb), shift_raster(rgb, 4, 2), atol=1e-5)
+    a = np.arange(80 * 96).reshape(80, 96)
+    np.testing.assert_array_equal(maps.tof_to_rgb(a), shift_raster(a, -4, -2))
+    ident = tof_raster_maps(Calibration(), tof, rgb_size)  # coaxial: the identity
+    np.testing.assert_array_equal(ident.to_tof_x, x)
+    np.testing.assert_array_equal(ident.tof_to_rgb(a), a)
+    two = Calibration(model="two-lens", tof_intrinsics=np.eye(3), rgb_intrinsics=np.eye(3),
+                      tof_distortion=np.zeros(5), rgb_distortion=np.zeros(5), rgb_from_tof=np.eye(4))
+    assert tof_raster_maps(two, tof, rgb_size) is None
