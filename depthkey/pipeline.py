@@ -172,7 +172,7 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
         plate, pool = _pooled(plate, list(neighbours), float(config.temporal_tolerance))
     # shared-lens rigs with a homography / distortion: the naive bases sample each RGB pixel's exact
     # pre-image in the ToF raster; everything else works on the registered aligned grid, or on the
-    # ToF raster itself where that is only translated against the grid (below)
+    # ToF raster itself where that is no plain rescale of the RGB raster (below)
     naive = config.method in REGISTER_BASES and not config.method_params and plate.calib.model != "coaxial"
     superpixel = config.method == "superpixel"
     reg = register_depth(plate.depth, plate.calib, plate.rgb_size, base=config.method if naive else None,
