@@ -59,8 +59,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     args = ap.parse_args(argv)
 
-    import cv2
-
     from depthkey import bench
     from depthkey.color import decode_to_linear
     from depthkey.metrics import flying_pixel_rate, rmse
@@ -76,12 +74,8 @@ def main(argv=None) -> int:
     t_start = time.time()
     rows = []
     for scene in SCENES:
-        folder = os.path.join(mb, scene)
-        bgr = bench._read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
+        bgr, gt = bench.read_middlebury(args.data, scene)
         rgb = decode_to_linear(bgr[..., ::-1].astype(np.float32) / 255.0, "srgb")
-        v = bench._read_png(os.path.join(folder, f"{scene}_gth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
-        v = v[..., 0] if v.ndim == 3 else v
-        gt = (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)
         H, W = gt.shape
         for f in (8, 16):
             for off, dist in CASES:

@@ -169,20 +169,34 @@ def _read_png(path: str, flags) -> np.ndarray:
     return im
 
 
-def load_middlebury(data_dir: str, scene: str, *, factors=(8, 16), noisy=True, seed=0) -> list[Scene]:
-    """Middlebury 2005 full-size scene -> simulated ToF (x8, x16) and the provided noisy inputs."""
+def _read_depth_png(path: str) -> np.ndarray:
+    """A Middlebury 2005 depth PNG (disparity-coded) in metres: ``Z_mm = 3740 * 160 / (v + 200)``."""
     import cv2
 
+    v = _read_png(path, cv2.IMREAD_UNCHANGED).astype(np.float32)
+    if v.ndim == 3:
+        v = v[..., 0]
+    return (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)
+
+
+def read_middlebury(data_dir: str, scene: str) -> tuple[np.ndarray, np.ndarray]:
+    """A Middlebury 2005 full-size scene as stored: its colour image (BGR uint8) and its
+    ground-truth depth in metres."""
+    import cv2
+
+    folder = os.path.join(data_dir, "middlebury2005_fullsize_park_noisy", scene)
+    bgr = _read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
+    return bgr, _read_depth_png(os.path.join(folder, f"{scene}_gth.png"))
+
+
+def load_middlebury(data_dir: str, scene: str, *, factors=(8, 16), noisy=True, seed=0) -> list[Scene]:
+    """Middlebury 2005 full-size scene -> simulated ToF (x8, x16) and the provided noisy inputs."""
     from .color import decode_to_linear
     from .sim import simulate_tof
 
     folder = os.path.join(data_dir, "middlebury2005_fullsize_park_noisy", scene)
-    bgr = _read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
+    bgr, gt = read_middlebury(data_dir, scene)
     rgb = decode_to_linear(bgr[..., ::-1].astype(np.float32) / 255.0, "srgb")
-    v = _read_png(os.path.join(folder, f"{scene}_gth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
-    if v.ndim == 3:
-        v = v[..., 0]
-    gt = (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)
     H, W = gt.shape
     mask = _nearest_segment_mask(gt)
     short = scene.replace("_big", "")
@@ -196,10 +210,7 @@ def load_middlebury(data_dir: str, scene: str, *, factors=(8, 16), noisy=True, s
             path = os.path.join(folder, f"depth_{k}_n.png")
             if not os.path.exists(path):
                 continue
-            dv = _read_png(path, cv2.IMREAD_UNCHANGED).astype(np.float32)
-            if dv.ndim == 3:
-                dv = dv[..., 0]
-            z = (3740.0 * 160.0 / (dv + 200.0) / 1000.0).astype(np.float32)
+            z = _read_depth_png(path)
             # the provided sample (i, j) sits at pixel 2^k i + 2^k/2 - 1 (0-based): half an RGB
             # pixel left/up of our aligned grid's centre, an offset we ignore (< 1/16 sample)
             h, w = z.shape
@@ -554,10 +565,8 @@ def superpixel_quality_scenes(data_dir: str) -> list[tuple[str, np.ndarray, np.n
         folder = os.path.join(data_dir, "middlebury2005_fullsize_park_noisy", scene)
         if not os.path.isdir(folder):
             continue
-        bgr = _read_png(os.path.join(folder, f"{scene}_color.png"), cv2.IMREAD_COLOR)
-        v = _read_png(os.path.join(folder, f"{scene}_gth.png"), cv2.IMREAD_UNCHANGED).astype(np.float32)
-        v = v[..., 0] if v.ndim == 3 else v
-        out.append((scene.replace("_big", ""), bgr, (3740.0 * 160.0 / (v + 200.0) / 1000.0).astype(np.float32)))
+        bgr, gt = read_middlebury(data_dir, scene)
+        out.append((scene.replace("_big", ""), bgr, gt))
     for scene in ("Teddy", "Cones"):
         folder = os.path.join(data_dir, "middlebury2003", scene)
         if not os.path.isdir(folder):

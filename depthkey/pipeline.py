@@ -15,7 +15,8 @@ from .errors import DepthKeyError, ParameterError, PlateError
 from .key import key_depth
 from .plate import Plate, read_plate, write_result
 from .frames import expand, split_numbered
-from .register import REGISTER_BASES, Registration, raster_shift, register_depth, shift_raster, tof_raster_maps
+from .register import (REGISTER_BASES, Registration, measured_raster, raster_shift, register_depth, shift_raster,
+                       tof_raster_maps)
 
 __all__ = ["ProcessConfig", "FrameResult", "process_plate", "process_file", "process_sequence", "sequence_plan",
            "output_paths", "temporal_neighbours", "PlateWindow"]
@@ -194,9 +195,7 @@ def process_plate(plate: Plate, config: ProcessConfig | None = None, *, neighbou
             shift = None
         if shift is not None or maps is not None:
             rgb = shift_raster(plate.rgb, *shift) if shift is not None else maps.rgb_to_tof(plate.rgb)
-            grid = np.where(np.isfinite(plate.depth) & (plate.depth > 0), plate.depth, np.nan).astype(np.float32)
-            if grid_conf is not None:
-                grid_conf = np.where(np.isfinite(grid), np.nan_to_num(plate.confidence.astype(np.float32)), 0.0)
+            grid, grid_conf = measured_raster(plate.depth, plate.confidence if grid_conf is not None else None)
         if superpixel:
             # the sensor's confidence (phasor coherence) flags mixed samples between two surfaces
             params = dict(segmentation=config.segmentation, n_segments=config.n_segments, preview=bool(config.fast),

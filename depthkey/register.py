@@ -26,8 +26,8 @@ from numba import njit
 from .calib import Calibration
 from .errors import ParameterError
 
-__all__ = ["Registration", "register_depth", "raster_shift", "shift_raster", "TofRasterMaps", "tof_raster_maps",
-           "distort", "undistort", "REGISTER_BASES"]
+__all__ = ["Registration", "register_depth", "measured_raster", "raster_shift", "shift_raster", "TofRasterMaps",
+           "tof_raster_maps", "distort", "undistort", "REGISTER_BASES"]
 
 REGISTER_BASES = ("nearest", "bilinear", "bicubic")
 
@@ -156,6 +156,17 @@ def tof_to_rgb_points(calib: Calibration, tof_size, rgb_size, u, v, z=None):
 
 
 # ---------------------------------------------------------------------------- translated rasters
+
+
+def measured_raster(depth: np.ndarray, confidence: np.ndarray | None = None):
+    """The ToF raster's measurements as the registration takes them: depth float32 with NaN for
+    no measurement (non-finite or <= 0), and the confidence float32 with 0 there and for
+    non-finite values (None stays None)."""
+    z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
+    if confidence is not None:
+        confidence = np.nan_to_num(np.asarray(confidence, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        confidence = np.where(np.isfinite(z), confidence, np.float32(0.0))
+    return z, confidence
 
 
 def raster_shift(calib: Calibration, tof_size, rgb_size) -> tuple[int, int] | None:
@@ -438,7 +449,6 @@ def register_depth(
         confidence = np.asarray(confidence)
         if confidence.shape != depth.shape:
             raise ParameterError(f"confidence: expected shape {depth.shape} (same as depth), found {confidence.shape}")
-        confidence = np.nan_to_num(confidence.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
     try:
         W, H = (int(v) for v in rgb_size)
     except (TypeError, ValueError):
@@ -451,7 +461,7 @@ def register_depth(
     if not isinstance(calib, Calibration):
         raise ParameterError(f"calib must be a depthkey.Calibration, found {type(calib).__name__}")
     calib.validate("calib")
-    z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
+    z, confidence = measured_raster(depth, confidence)
     if not np.isfinite(z).any():
         raise ParameterError("depth has no valid sample (all <= 0 or non-finite)")
 

@@ -40,6 +40,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ._thin import footprint_bounds
+
 __all__ = ["coverage_consistent"]
 
 #: ``F`` and ``B`` of a window must lie this many noise stds (``sigma_rel * B``) apart.
@@ -275,10 +277,7 @@ def coverage_consistent(out, depth, sigma_rel, lab_img, *, labels=None, conf=Non
     """
     H, W = out.shape
     h, w = depth.shape
-    ix = np.minimum(((np.arange(W) + 0.5) * (w / W)).astype(np.int64), w - 1)
-    iy = np.minimum(((np.arange(H) + 0.5) * (h / H)).astype(np.int64), h - 1)
-    row0 = np.searchsorted(iy, np.arange(h + 1)).astype(np.int64)
-    col0 = np.searchsorted(ix, np.arange(w + 1)).astype(np.int64)
+    row0, col0 = footprint_bounds((H, W), (h, w))
     # half a footprint; down the rows at most the smallest footprint's height, so that two
     # sample rows of one parity never share a pixel row (in place, in parallel)
     Rx = max(1, int(round(0.5 * W / w)))

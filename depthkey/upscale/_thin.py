@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["l8_of", "thin_mask", "thin_shifts"]
+__all__ = ["footprint_bounds", "l8_of", "thin_mask", "thin_shifts"]
 
 #: Acceptance of a window's correction: ``|beta|`` in standard errors.
 THIN_TSTAT = 3.0
@@ -149,6 +149,18 @@ def thin_mask(lightness: np.ndarray, footprint: float) -> np.ndarray:
     """
     resp, thr = _response(lightness, footprint)
     return resp > thr
+
+
+def footprint_bounds(shape, sample_shape):
+    """The nearest-sample footprints of a ``(h, w)`` sample grid on an ``(H, W)`` raster: sample
+    ``(i, j)`` holds the pixel rows ``row0[i]:row0[i + 1]`` and columns ``col0[j]:col0[j + 1]``
+    (a pixel belongs to the sample its centre falls in). Returns ``(row0, col0)``, int64."""
+    (H, W), (h, w) = shape, sample_shape
+    ix = np.minimum(((np.arange(W) + 0.5) * (w / W)).astype(np.int64), w - 1)
+    iy = np.minimum(((np.arange(H) + 0.5) * (h / H)).astype(np.int64), h - 1)
+    row0 = np.searchsorted(iy, np.arange(h + 1)).astype(np.int64)
+    col0 = np.searchsorted(ix, np.arange(w + 1)).astype(np.int64)
+    return row0, col0
 
 
 @njit(cache=True, parallel=True)
@@ -401,10 +413,7 @@ def thin_shifts(out, labels, lightness, depth, sigma_rel, z0, count, pbox, adjac
     h, w = depth.shape
     n = count.size
     resp, thr = _response(lightness, W / w)
-    ix = np.minimum(((np.arange(W) + 0.5) * (w / W)).astype(np.int64), w - 1)
-    iy = np.minimum(((np.arange(H) + 0.5) * (h / H)).astype(np.int64), h - 1)
-    row0 = np.searchsorted(iy, np.arange(h + 1)).astype(np.int64)
-    col0 = np.searchsorted(ix, np.arange(w + 1)).astype(np.int64)
+    row0, col0 = footprint_bounds((H, W), (h, w))
     share, zbar, zmin, zmax = _footprints(out, resp, int(np.floor(thr)), row0, col0)
     delta, tested = _windows(depth.astype(np.float64), share, zbar, zmin, zmax, float(sigma_rel), THIN_WINDOW,
                              THIN_SIGMAS, THIN_TSTAT, 0.05)
