@@ -6,12 +6,13 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
       ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``, ``+thin``,
-      ``+snap``, ``+coverage``);
+      ``+snap``, ``+coverage``, ``+gaps``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
       correction), ``default-snap`` (without the snap of in-between superpixels),
-      ``default-coverage`` (without the footprints' coverage check) and ``preview``
+      ``default-coverage`` (without the footprints' coverage check), ``default-gaps`` (without
+      opening the gaps the footprints' readings ask for) and ``preview``
       (``preview=True``); every superpixel row gets the ToF's confidence, as the
       pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
@@ -83,15 +84,18 @@ VARIANTS = {
     "+thin": dict(PAPER, thin=True),
     "+snap": dict(PAPER, snap=True),
     "+coverage": dict(PAPER, coverage=True),
+    "+gaps": dict(PAPER, gaps=True),
     "default": {},
     "default-thin": dict(thin=False),
     "default-snap": dict(snap=False),
     "default-coverage": dict(coverage=False),
+    "default-gaps": dict(gaps=False),
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
 #: The rows also evaluated on the re-simulated captures.
-SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default+split", "preview")
+SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps", "default+split",
+                 "preview")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
 KEY_RANGE = dict(near=1.2, far=2.05)
@@ -628,10 +632,12 @@ def main(argv=None) -> int:
         "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
         "pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`), "
         "in-between superpixels snapped to the side their colour matches (`snap=True`), the pixels of mixed "
-        "footprints moved to the side the flying sample's reading asks for (`coverage=True`); "
+        "footprints moved to the side the flying sample's reading asks for (`coverage=True`), the gaps under a ToF "
+        "pixel opened where the sample reads farther than painted and the colour says which pixels (`gaps=True`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
         "more, so not at this count), `default+split` adds the split, `default-thin` leaves out the thin-structure "
-        "correction, `default-snap` the snap and `default-coverage` the coverage check. Every superpixel row but "
+        "correction, `default-snap` the snap, `default-coverage` the coverage check and `default-gaps` the gaps. "
+        "Every superpixel row but "
         "`paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
         "a plate's: samples below 0.5 between two surfaces are flying. key err % = pixels of the sample plate whose "

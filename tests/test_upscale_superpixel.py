@@ -168,7 +168,8 @@ def test_bimodal_superpixel_is_split_at_the_colour_edge():
     assert _edge_error(d, 101).max() <= 1
     assert not _in_between(d, 0.02).any()
     for mode in ("off", "grow"):  # grow only fills superpixels without votes (and no pixel edges)
-        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode, refine_edges=0, coverage=False)
+        one = upscale(rgb, tof, method="superpixel", labels=labels, ambiguous=mode, refine_edges=0, coverage=False,
+                    gaps=False)
         assert len(np.unique(one[:, 84:120].round(3))) == 1, mode  # one value for the superpixel
     # the default, "auto", splits superpixels this large (48 ToF pixels each)
     np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel", labels=labels), d)
@@ -182,7 +183,7 @@ def test_pixel_edges_move_to_the_colour_edge():
     x = np.arange(W)[None, :] * np.ones((H, 1), int)
     labels = np.where(x < 99, 0, 1).astype(np.int32)
     before = labels.copy()
-    off = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=0, coverage=False)
+    off = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=0, coverage=False, gaps=False)
     assert (_edge_error(off, 101) == 2).all()
     d, lab_out, conf = upscale(rgb, tof, method="superpixel", labels=labels, return_labels=True, return_confidence=True)
     assert (_edge_error(d, 101) == 0).all()  # two passes (the default): two pixels
@@ -190,7 +191,7 @@ def test_pixel_edges_move_to_the_colour_edge():
     np.testing.assert_array_equal(lab_out, np.where(x < 101, 0, 1))  # the pixels joined superpixel 0
     np.testing.assert_array_equal(conf[:, 99:101], conf[:, 98:99].repeat(2, 1))  # and took its confidence
     np.testing.assert_array_equal(labels, before)  # the caller's labels are not modified
-    one = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=1, coverage=False)
+    one = upscale(rgb, tof, method="superpixel", labels=labels, refine_edges=1, coverage=False, gaps=False)
     assert (_edge_error(one, 101) == 1).all()  # one pixel per pass
 
 
@@ -763,3 +764,113 @@ def test_coverage_keeps_a_right_edge_and_is_off_in_the_paper():
     off = upscale(rgb, tof, method="superpixel", coverage=False)
     np.testing.assert_array_equal(on, off)  # the edge is at the colour edge: the readings agree
     assert PAPER["coverage"] is False
+
+
+def _gap_scene(hole=(18, 23, 18, 23), coloured=(18, 23, 18, 23), painted_island=False, behind_from=32,
+               F=1.0, B=2.0, fp=8, n=6):
+    """An object at ``F`` with a gap (``hole``: rows y0:y1, columns x0:x1) onto ``B``, and ``B``
+    also seen right of x = ``behind_from``; n x n samples of fp x fp pixels whose readings mix
+    the true coverage (weights 1 / z^2). The painted output has the gap filled with ``F`` (or
+    painted at its footprint's mixed reading). Colour: red for ``F``, blue for ``B`` and for
+    the ``coloured`` box."""
+    H = W = n * fp
+    truth = np.full((H, W), F, np.float32)
+    truth[:, behind_from:] = B
+    y0, y1, x0, x1 = hole
+    truth[y0:y1, x0:x1] = B
+    wt = 1.0 / truth.astype(np.float64) ** 2
+    reading = (truth * wt).reshape(n, fp, n, fp).sum((1, 3)) / wt.reshape(n, fp, n, fp).sum((1, 3))
+    painted = np.full((H, W), F, np.float32)
+    painted[:, behind_from:] = B
+    if painted_island:
+        painted[y0:y1, x0:x1] = reading[y0 // fp, x0 // fp]
+    lab = np.zeros((H, W, 3), np.float32)
+    lab[..., 0] = 50.0
+    blue = truth == B
+    c0, c1, c2, c3 = coloured
+    blue[c0:c1, c2:c3] = True
+    lab[..., 1] = np.where(blue, -20.0, 60.0)
+    lab[..., 2] = np.where(blue, -60.0, 40.0)
+    labels = np.zeros((H, W), np.int32)
+    labels[:, behind_from:] = 1
+    labels[y0:y1, x0:x1] = 2
+    return truth, painted, reading, lab, labels
+
+
+@pytest.mark.parametrize("painted_island", [False, True], ids=["filled", "mixed-island"])
+def test_gaps_open_where_the_reading_and_the_colour_say_so(painted_island):
+    from depthkey.upscale._gaps import fill_gaps
+
+    truth, out, reading, lab, labels = _gap_scene(painted_island=painted_island)
+    conf = np.where(out == 2.0, 0.9, 0.6).astype(np.float32)
+    # sample (2, 2) reads 1.138 m: 25 of its 64 pixels on B; its 5 x 5 blue pixels open, whole
+    assert fill_gaps(out, reading, 0.0005, lab, labels=labels, conf=conf) == 25
+    np.testing.assert_array_equal(out, truth)
+    assert (labels[18:23, 18:23] == 1).all()  # the superpixel and confidence of the surface behind
+    assert (conf[18:23, 18:23] == np.float32(0.9)).all()
+    assert (labels[truth == 1.0] == 0).all() and (conf[truth == 1.0] == np.float32(0.6)).all()  # nothing else
+
+
+def test_gaps_stay_closed_without_agreeing_reading_colour_and_surface_behind():
+    from depthkey.upscale._gaps import fill_gaps
+
+    def unchanged(out, reading, sigma_rel, lab):
+        before = out.copy()
+        assert fill_gaps(out, reading, sigma_rel, lab) == 0
+        np.testing.assert_array_equal(out, before)
+
+    # the gap has the object's colour: the reading alone never opens it
+    _, out, reading, lab, _ = _gap_scene(coloured=(0, 0, 0, 0))
+    lab[18:23, 18:23, 1:] = (60.0, 40.0)
+    unchanged(out, reading, 0.0005, lab)
+    # a gap of 5 x 2 pixels that is blue over 5 x 8: the reading asks for 10, the colour says 40
+    _, out, reading, lab, _ = _gap_scene(hole=(18, 23, 20, 22), coloured=(18, 23, 16, 24))
+    unchanged(out, reading, 0.0005, lab)
+    # the noise: at 5 % the reading (0.14 m behind) is within 4 stds of the painting
+    _, out, reading, lab, _ = _gap_scene()
+    unchanged(out, reading, 0.05, lab)
+    # no surface behind within two footprints
+    _, out, reading, lab, _ = _gap_scene(behind_from=48)
+    unchanged(out, reading, 0.0005, lab)
+    # a reading nearer than the painting (something in front) is not a gap
+    _, out, reading, lab, _ = _gap_scene(B=0.5, behind_from=48)
+    unchanged(out, reading, 0.0005, lab)
+    # invalid readings are no measurement
+    _, out, reading, lab, _ = _gap_scene()
+    unchanged(out, np.full_like(reading, np.nan), 0.0005, lab)
+
+
+def _gap_plate(noise=0.0, seed=0):
+    """An orange board at NEAR, the blue backdrop at FAR right of x = 130 and through a 9 x 10
+    pixel gap at rows 38:47, columns 100:110 (under one ToF pixel of 12 x 12)."""
+    W, H, f = 192, 108, 12
+    rng = np.random.default_rng(seed)
+    rgb = np.empty((H, W, 3), np.float32)
+    rgb[:] = (0.6, 0.25, 0.1)
+    gt = np.full((H, W), NEAR, np.float32)
+    gt[:, 130:] = FAR
+    gt[38:47, 100:110] = FAR
+    rgb[gt == FAR] = (0.1, 0.2, 0.45)
+    rgb += rng.normal(0, 0.004, rgb.shape).astype(np.float32)
+    cap = simulate_tof(gt, rgb, tof_size=(W // f, H // f), noise=noise, seed=seed)
+    return rgb, cap, gt
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.005])
+def test_gap_under_a_tof_pixel_opens_in_the_upscale(noise):
+    rgb, cap, gt = _gap_plate(noise)
+    gap = np.zeros(gt.shape, bool)
+    gap[38:47, 100:110] = True
+    on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)
+    off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, gaps=False)
+    # without the pass the gap is filled: with the board, or with the mixed reading (a flying island)
+    assert not (np.abs(off[gap] - FAR) < 0.1).any()
+    assert (np.abs(on[gap] - FAR) < 0.1).mean() > 0.75
+    assert not (np.abs(on - gt) > 0.1)[~gap].any()  # nothing outside the gap goes wrong
+    assert PAPER["gaps"] is False
+
+
+def test_gaps_leave_a_plate_without_gaps_alone():
+    rgb, tof, gt = _offset_step()
+    np.testing.assert_array_equal(upscale(rgb, tof, method="superpixel"),
+                                  upscale(rgb, tof, method="superpixel", gaps=False))

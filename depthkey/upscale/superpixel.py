@@ -139,6 +139,15 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     1080p frame). On the benchmark: NADEC 0.553 -> 0.548 % on the primary scenes, 0.640 ->
     0.628 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm;
     wrong key pixels on the sample plate 0.249 -> 0.221 %; orphans unchanged (1.08 %).
+``gaps=True``
+    A gap in an object narrower than about two ToF pixels (a hole, the eye of a handle) has no
+    sample of its own: its superpixel takes the object's depth, or its footprint's mixed
+    reading, and the key has no hole. Where a sample reads more than four noise stds farther
+    than its footprint is painted, no pixel of it is painted behind the reading, and a
+    surface behind the reading shows within two footprints, the footprint's pixels whose
+    colour sides with that surface move to it, all of them, if their count agrees with the
+    share the reading gives (:mod:`depthkey.upscale._gaps`). Before the coverage check, in the
+    full setting and the preview (about 2 ms a 1080p frame).
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -176,6 +185,7 @@ from depthkey.facets import axis_offset, noise_tolerance
 
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
 from ._coverage import coverage_consistent
+from ._gaps import fill_gaps
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
 
@@ -213,7 +223,7 @@ SPLIT_FOOTPRINTS = 4.0
 ITERATIONS = {"slic": 5}
 
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
-             thin=False, snap=False, coverage=False)
+             thin=False, snap=False, coverage=False, gaps=False)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
@@ -1903,6 +1913,7 @@ def superpixel(
     thin: bool | None = None,
     snap: bool = True,
     coverage: bool = True,
+    gaps: bool = True,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -2002,6 +2013,10 @@ def superpixel(
         Pixels of mixed footprints change sides where the painted share of the nearer surface
         disagrees with the flying sample's reading and the colour says which pixels (module
         notes, :mod:`depthkey.upscale._coverage`). Default True (off in :data:`PAPER`).
+    gaps : bool
+        Footprints painted with one surface whose sample reads farther beyond the noise open a
+        gap onto the surface behind, where the colour says which pixels (module notes,
+        :mod:`depthkey.upscale._gaps`). Default True (off in :data:`PAPER`).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
         without the connectivity step, no support ring, no edge refinement, no thin-structure
@@ -2089,6 +2104,7 @@ def superpixel(
     thin = _bool("thin", thin)
     snap = _bool("snap", snap)
     coverage = _bool("coverage", coverage)
+    gaps = _bool("gaps", gaps)
     if thin and scale > 1:
         raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
@@ -2130,7 +2146,7 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap or coverage
+    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap or coverage or gaps
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -2241,10 +2257,13 @@ def superpixel(
                              (nb, n_nb))
         _move_surfaces(model, shifts)  # the surfaces follow (the edge refinement evaluates them)
 
-    if given_labels and (refine_edges or (coverage and ws == 1)):  # the caller's array: never modified
+    if given_labels and (refine_edges or ((coverage or gaps) and ws == 1)):  # the caller's array: never modified
         labels = labels.copy()
     if refine_edges:
         _refine_edges(labels, out, conf, return_confidence, lab_img, xl, yl, k_sigma, model, sxf, syf, refine_edges)
+    if gaps:
+        fill_gaps(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
+                  conf=conf if return_confidence else None, xw=xw, yw=yw)
     if coverage:
         coverage_consistent(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
                             conf=conf if return_confidence else None, xw=xw, yw=yw)
