@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._coverage import _alpha
+from ._coverage import _alpha, _footprint_range
 from ._thin import footprint_bounds
 
 __all__ = ["fill_gaps"]
@@ -71,35 +71,24 @@ GAP_MIN_SHARE = 0.5
 GAP_MAX_RATIO = 1.5
 
 
-@njit(cache=True, parallel=True)
-def _painted(out, row0, col0):  # pragma: no cover - numba
-    """Per sample: the painted reading (the mean depth of the footprint weighted by 1/z^2)
-    and the nearest and farthest painted depth (NaN pixels ignored; no finite pixel: NaN)."""
-    h = row0.size - 1
-    w = col0.size - 1
-    pred = np.full((h, w), np.nan)
-    lo = np.full((h, w), np.nan)
-    hi = np.full((h, w), np.nan)
-    for i in prange(h):
-        for j in range(w):
-            sw = 0.0
-            sz = 0.0
-            a = np.inf
-            b = -np.inf
-            for y in range(row0[i], row0[i + 1]):
-                for x in range(col0[j], col0[j + 1]):
-                    z = out[y, x]
-                    if z > 0.0:
-                        wz = 1.0 / (z * z)
-                        sw += wz
-                        sz += wz * z
-                        a = min(a, z)
-                        b = max(b, z)
-            if sw > 0.0:
-                pred[i, j] = sz / sw
-                lo[i, j] = a
-                hi[i, j] = b
-    return pred, lo, hi
+@njit(cache=True)
+def _painted(out, row0, col0, fi, fj):  # pragma: no cover - numba
+    """The painted reading (the mean depth of the footprint weighted by 1/z^2; NaN pixels
+    ignored) of the samples ``(fi[t], fj[t])``."""
+    pred = np.full(fi.size, np.nan)
+    for t in range(fi.size):
+        sw = 0.0
+        sz = 0.0
+        for y in range(row0[fi[t]], row0[fi[t] + 1]):
+            for x in range(col0[fj[t]], col0[fj[t] + 1]):
+                z = out[y, x]
+                if z > 0.0:
+                    wz = 1.0 / (z * z)
+                    sw += wz
+                    sz += wz * z
+        if sw > 0.0:
+            pred[t] = sz / sw
+    return pred
 
 
 @njit(cache=True)
@@ -280,10 +269,18 @@ def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None
     if yw is None:
         yw = np.arange(H)
     z = np.asarray(depth, np.float64)
-    pred, lo, hi = _painted(out, row0, col0)
+    lo, hi = _footprint_range(out, row0, col0)
     with np.errstate(invalid="ignore"):
-        flag = (z > 0) & (hi <= z * (1.0 + GAP_NOISE * sigma_rel)) & (z - pred > GAP_SIGMAS * sigma_rel * z)
-    fi, fj = np.nonzero(flag)
+        # the painted reading lies between the footprint's nearest and farthest depth: a cheap
+        # bound first, then the reading where it can pass
+        cand = (z > 0) & (hi <= z * (1.0 + GAP_NOISE * sigma_rel)) & (z - lo > GAP_SIGMAS * sigma_rel * z)
+    fi, fj = np.nonzero(cand)
+    if fi.size:
+        fi = fi.astype(np.int64)
+        fj = fj.astype(np.int64)
+        zc = z[fi, fj]
+        keep = zc - _painted(out, row0, col0, fi, fj) > GAP_SIGMAS * sigma_rel * zc  # False for NaN
+        fi, fj = fi[keep], fj[keep]
     if fi.size == 0:
         return 0
     max_px = int(np.diff(row0).max() * np.diff(col0).max())
@@ -291,7 +288,7 @@ def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None
     with_conf = conf is not None
     lab_in = labels if with_lab else np.zeros((1, 1), np.int32)
     conf_in = conf if with_conf else np.zeros((1, 1), np.float32)
-    moves = _decide(out, lab_in, with_lab, conf_in, with_conf, lab_img, xw, yw, z, lo, fi.astype(np.int64),
-                    fj.astype(np.int64), row0, col0, float(sigma_rel), GAP_NOISE, GAP_REACH, GAP_MIN_SHARE,
+    moves = _decide(out, lab_in, with_lab, conf_in, with_conf, lab_img, xw, yw, z, lo.astype(np.float64), fi,
+                    fj, row0, col0, float(sigma_rel), GAP_NOISE, GAP_REACH, GAP_MIN_SHARE,
                     GAP_MAX_RATIO, max_px)
     return int(_apply(out, lab_in, with_lab, conf_in, with_conf, *moves))
