@@ -16,19 +16,19 @@ were measured on the surface: nothing is invented between two surfaces.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = ["graph_surfaces"]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no cover - numba
     n = z0.size
     z = z0.copy()
     nxt = z0.copy()
     # neighbour j is on i's surface when its depth is within tol_i of i's
     for _ in range(iterations):
-        for i in range(n):
+        for i in prange(n):
             zi = z[i]
             if not np.isfinite(zi):
                 continue
@@ -46,7 +46,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
     gy = np.zeros(n)
     zlo = z.copy()
     zhi = z.copy()
-    for i in range(n):  # the range of the surface around each superpixel: no plane leaves it
+    for i in prange(n):  # the range of the surface around each superpixel: no plane leaves it
         zi = z[i]
         if not np.isfinite(zi):
             continue
@@ -57,7 +57,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
                 zhi[i] = max(zhi[i], zj)
     if planes:
         zp = z.copy()  # the planes go to a copy: every fit reads the smoothed depths, not other planes
-        for i in range(n):
+        for i in prange(n):
             zi = z[i]
             if not np.isfinite(zi):
                 continue

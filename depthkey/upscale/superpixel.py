@@ -184,6 +184,7 @@ from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
+from .._alloc import keep_heap, pad_for
 from ._coverage import coverage_consistent
 from ._gaps import fill_gaps
 from ._thin import l8_of, thin_shifts
@@ -2064,6 +2065,7 @@ def superpixel(
 
     # rgb's finiteness: checked by fast_lab on its way through the frame, or below
     rgb, depth = check_inputs(rgb, depth, finite_rgb=False)
+    keep_heap(pad_for(rgb.shape[0] * rgb.shape[1]))  # the frame's temporaries stay mapped for the next one
     bins = int(check_number("bins", bins, low=2, high=65536, integer=True))
     hole_radius = int(check_number("hole_radius", hole_radius, low=0, integer=True))
     surface = _choice("surface", surface, SURFACES)
