@@ -147,7 +147,11 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     surface behind the reading shows within two footprints, the footprint's pixels whose
     colour sides with that surface move to it, all of them, if their count agrees with the
     share the reading gives (:mod:`depthkey.upscale._gaps`). Before the coverage check, in the
-    full setting and the preview (about 2 ms a 1080p frame).
+    full setting and the preview (under 1 ms a 1080p frame). On the benchmark: NADEC 0.548 ->
+    0.540 % on the primary scenes (the hole in art's board at x16 opens); 0.628 -> 0.636 % on the
+    re-simulated captures, all of it one patch where 184 of the 185 pixels that moved came
+    nearer the ground truth, to 2.23 m against its 2.15 m, just outside the metric's interval;
+    the noisy inputs, the preview, the orphans and the smooth RMSE unchanged.
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
