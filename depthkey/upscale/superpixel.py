@@ -182,13 +182,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from depthkey._alloc import keep_heap, pad_for
 from depthkey._finite import all_finite, not_finite_bits as _not_finite
 from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
-from .._alloc import keep_heap, pad_for
 from ._coverage import coverage_consistent
 from ._gaps import fill_gaps
 from ._thin import l8_of, thin_shifts
@@ -2019,7 +2019,7 @@ def superpixel(
         disagrees with the flying sample's reading and the colour says which pixels (module
         notes, :mod:`depthkey.upscale._coverage`). Default True (off in :data:`PAPER`).
     gaps : bool
-        Footprints painted with one surface whose sample reads farther beyond the noise open a
+        Footprints whose sample reads farther than they are painted, beyond the noise, open a
         gap onto the surface behind, where the colour says which pixels (module notes,
         :mod:`depthkey.upscale._gaps`). Default True (off in :data:`PAPER`).
     preview : bool
@@ -2069,7 +2069,6 @@ def superpixel(
 
     # rgb's finiteness: checked by fast_lab on its way through the frame, or below
     rgb, depth = check_inputs(rgb, depth, finite_rgb=False)
-    keep_heap(pad_for(rgb.shape[0] * rgb.shape[1]))  # the frame's temporaries stay mapped for the next one
     bins = int(check_number("bins", bins, low=2, high=65536, integer=True))
     hole_radius = int(check_number("hole_radius", hole_radius, low=0, integer=True))
     surface = _choice("surface", surface, SURFACES)
@@ -2127,6 +2126,7 @@ def superpixel(
         if confidence.shape != (h, w):
             raise ParameterError(f"confidence: expected shape {(h, w)} (same as depth), found {confidence.shape}")
 
+    keep_heap(pad_for(H * W))  # the frame's temporaries stay mapped for the next frame (depthkey._alloc)
     given_labels = labels is not None
     # ---- segmentation (or the caller's labels); the superpixel statistics are computed at
     # the segmentation's resolution (1/ws: every work pixel stands for ws x ws pixels)
