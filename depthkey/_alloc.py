@@ -9,9 +9,10 @@ and the kernel zeroes the page. On the 2-core benchmark machine that was about 3
 memory kept; the preview's temporaries are small enough that glibc keeps them anyway).
 
 :func:`keep_heap` asks glibc (``mallopt(M_TOP_PAD, n)``) to keep ``n`` bytes of freed heap
-mapped and to grow the heap by that much at a time, and (``M_MMAP_THRESHOLD``) to serve blocks
-of up to ``n / 2`` from the heap instead of mapping each one afresh. Only memory that was touched stays
-resident, so the resident size after a frame is at most its peak, which it reached anyway.
+mapped and to grow the heap by that much at a time, and (``M_MMAP_THRESHOLD``) to serve
+blocks of up to ``n / 2`` from the heap instead of mapping each one afresh. Only memory that was
+touched stays resident, so the resident size after a frame is at most its peak, which it
+reached anyway.
 The setting is process-wide, like any allocator setting; the upscaler makes it once, sized to
 the frame (:func:`pad_for`), and never lowers it. ``DEPTHKEY_MALLOC_PAD=0`` in the
 environment leaves the allocator alone (``DEPTHKEY_MALLOC_PAD=<bytes>`` sets the pad). It is a
@@ -31,9 +32,9 @@ M_TOP_PAD = -2
 M_MMAP_THRESHOLD = -3
 #: Bytes of pad per pixel of the frame (a 1080p full-setting frame needs about 256 MB kept).
 PAD_PER_PIXEL = 160
-#: The pad's bounds, bytes.
+#: The pad's bounds, bytes (``mallopt`` takes a C int).
 PAD_MIN = 64 * 2**20
-PAD_MAX = 2 * 2**30
+PAD_MAX = 2**30
 
 _pad_set = 0
 
