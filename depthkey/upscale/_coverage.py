@@ -42,7 +42,7 @@ from numba import njit, prange
 
 from ._thin import footprint_bounds
 
-__all__ = ["coverage_consistent"]
+__all__ = ["coverage_consistent", "footprint_ranges", "nearest_where", "pass_inputs"]
 
 #: ``F`` and ``B`` of a window must lie this many noise stds (``sigma_rel * B``) apart.
 COVERAGE_SIGMAS = 6.0
@@ -90,26 +90,40 @@ def _footprint_range(out, row0, col0):  # pragma: no cover - numba
     return lo, hi
 
 
+#: What :func:`nearest_where` looks for: a depth nearer to ``a`` than to ``b``; one not nearer to
+#: ``a`` than to ``b``; one beyond ``a`` (NaN never).
+NEARER_A, NOT_NEARER_A, BEYOND_A = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _wanted(z, a, b, kind):  # pragma: no cover - numba
+    if kind == BEYOND_A:
+        return z > a
+    return z == z and ((z - a < b - z) == (kind == NEARER_A))
+
+
 @njit(cache=True)
-def _nearest_on_side(out, y, x, y0, y1, x0, x1, F, B, to_f):  # pragma: no cover - numba
-    """Raster index of the window pixel nearest to (y, x) on the side ``to_f`` asks for: the
-    first square ring around it that holds one, and in it the nearest (Euclidean; ties in
-    raster order). The window holds one (the caller counted it)."""
-    for r in range(1, max(y1 - y0, x1 - x0)):
+def nearest_where(out, y, x, y0, y1, x0, x1, a, b, kind):  # pragma: no cover - numba
+    """Raster index of the pixel of the window ``[y0, y1) x [x0, x1)`` nearest to (y, x) whose
+    depth is of the ``kind`` asked for (:data:`NEARER_A` ...): (y, x) itself, else the first
+    square ring around it that holds one, and in it the nearest (Euclidean; ties in raster
+    order); -1 if the window holds none. Shared by the coverage check and the gap pass."""
+    W = out.shape[1]
+    if _wanted(out[y, x], a, b, kind):
+        return y * W + x
+    for r in range(1, max(y - y0, y1 - 1 - y, x - x0, x1 - 1 - x) + 1):
         best = np.inf
         bp = -1
         for yy in range(max(y - r, y0), min(y + r + 1, y1)):
             edge_row = yy == y - r or yy == y + r
             step = 1 if edge_row else 2 * r
-            xx = x - r if edge_row else x - r
+            xx = x - r
             while xx <= x + r:
-                if x0 <= xx < x1:
-                    z = out[yy, xx]
-                    if z == z and ((z - F < B - z) == to_f):
-                        d2 = (yy - y) * (yy - y) + (xx - x) * (xx - x)
-                        if d2 < best:
-                            best = d2
-                            bp = yy * out.shape[1] + xx
+                if x0 <= xx < x1 and _wanted(out[yy, xx], a, b, kind):
+                    d2 = (yy - y) * (yy - y) + (xx - x) * (xx - x)
+                    if d2 < best:
+                        best = d2
+                        bp = yy * W + xx
                 xx += step
         if bp >= 0:
             return bp
@@ -233,7 +247,8 @@ def _coverage(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, lo
             src = np.empty(n_mv, np.int64)
             for t in range(n_mv):  # the sources first: a moved pixel is no source of another
                 p = where[order[t]]
-                src[t] = _nearest_on_side(out, p // W, p % W, y0, y1, x0, x1, F, B, to_f)
+                src[t] = nearest_where(out, p // W, p % W, y0, y1, x0, x1, F, B,
+                                       NEARER_A if to_f else NOT_NEARER_A)
             for t in range(n_mv):
                 p = where[order[t]]
                 y = p // W
@@ -249,7 +264,28 @@ def _coverage(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, lo
     return moved.sum()
 
 
-def coverage_consistent(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None, yw=None):
+def footprint_ranges(out, sample_shape):
+    """The nearest and farthest depth of ``out`` (NaN ignored) over each nearest-sample
+    footprint of a ``(h, w)`` sample grid: ``(lo, hi)``, (h, w) float32 each. The gap pass and
+    the coverage check both start from them; the upscaler measures them once for both when the
+    gap pass moves nothing."""
+    row0, col0 = footprint_bounds(out.shape, sample_shape)
+    return _footprint_range(out, row0, col0)
+
+
+def pass_inputs(out, labels, conf, xw, yw):
+    """What the gap pass and the coverage check hand their kernels besides the frame: the
+    work-raster maps (default the identity), and the optional per-pixel labels and confidence
+    as ``(present, array)`` (a (1, 1) stand-in when absent: numba wants an array)."""
+    H, W = out.shape
+    xw = np.arange(W) if xw is None else xw
+    yw = np.arange(H) if yw is None else yw
+    lab_in = labels if labels is not None else np.zeros((1, 1), np.int32)
+    conf_in = conf if conf is not None else np.zeros((1, 1), np.float32)
+    return xw, yw, (labels is not None, lab_in), (conf is not None, conf_in)
+
+
+def coverage_consistent(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None, yw=None, ranges=None):
     """Move the pixels of mixed footprints to the side their sample's reading asks for, in
     place (module notes).
 
@@ -269,6 +305,8 @@ def coverage_consistent(out, depth, sigma_rel, lab_img, *, labels=None, conf=Non
         The output raster's superpixels: a moved pixel takes its source pixel's (in place).
     conf : (H, W) float32, optional
         Per-pixel confidence: a moved pixel takes its source pixel's (in place).
+    ranges : ((h, w), (h, w)) float32, optional
+        :func:`footprint_ranges` of ``out`` as it is, if already measured.
 
     Returns
     -------
@@ -282,15 +320,8 @@ def coverage_consistent(out, depth, sigma_rel, lab_img, *, labels=None, conf=Non
     # sample rows of one parity never share a pixel row (in place, in parallel)
     Rx = max(1, int(round(0.5 * W / w)))
     Ry = max(1, min(int(round(0.5 * H / h)), int(np.diff(row0).min())))
-    if xw is None:
-        xw = np.arange(W)
-    if yw is None:
-        yw = np.arange(H)
-    lo, hi = _footprint_range(out, row0, col0)
-    with_lab = labels is not None
-    with_conf = conf is not None
-    lab_in = labels if with_lab else np.zeros((1, 1), np.int32)
-    conf_in = conf if with_conf else np.zeros((1, 1), np.float32)
+    xw, yw, (with_lab, lab_in), (with_conf, conf_in) = pass_inputs(out, labels, conf, xw, yw)
+    lo, hi = _footprint_range(out, row0, col0) if ranges is None else ranges
     z = np.asarray(depth, np.float64)
     n = 0
     for parity in (0, 1):

@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._coverage import _alpha, _footprint_range
+from ._coverage import BEYOND_A, _alpha, _footprint_range, nearest_where, pass_inputs
 from ._thin import footprint_bounds
 
 __all__ = ["fill_gaps"]
@@ -91,33 +91,6 @@ def _painted(out, row0, col0, fi, fj):  # pragma: no cover - numba
     return pred
 
 
-@njit(cache=True)
-def _nearest_behind(out, cy, cx, y0, y1, x0, x1, limit):  # pragma: no cover - numba
-    """Raster index of the window pixel nearest to (cy, cx) (square rings, Euclidean within a
-    ring, ties in raster order) whose depth lies beyond ``limit``; -1 if none."""
-    W = out.shape[1]
-    if out[cy, cx] > limit:
-        return cy * W + cx
-    rmax = max(cy - y0, y1 - 1 - cy, cx - x0, x1 - 1 - cx)
-    for r in range(1, rmax + 1):
-        best = np.inf
-        bp = -1
-        for yy in range(max(cy - r, y0), min(cy + r + 1, y1)):
-            edge_row = yy == cy - r or yy == cy + r
-            step = 1 if edge_row else 2 * r
-            xx = cx - r
-            while xx <= cx + r:
-                if x0 <= xx < x1 and out[yy, xx] > limit:  # False for NaN
-                    d2 = (yy - cy) * (yy - cy) + (xx - cx) * (xx - cx)
-                    if d2 < best:
-                        best = d2
-                        bp = yy * W + xx
-                xx += step
-        if bp >= 0:
-            return bp
-    return -1
-
-
 @njit(cache=True, parallel=True)
 def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near, fi, fj, row0, col0, sigma_rel,
             k_noise, reach, min_share, max_ratio, max_px):  # pragma: no cover - numba
@@ -146,7 +119,7 @@ def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near
         x1 = col0[min(j + reach + 1, w)]
         margin = k_noise * sigma_rel * m
         limit = m + margin  # the surface behind lies beyond this
-        q0 = _nearest_behind(out, (r0 + r1 - 1) // 2, (c0 + c1 - 1) // 2, y0, y1, x0, x1, limit)
+        q0 = nearest_where(out, (r0 + r1 - 1) // 2, (c0 + c1 - 1) // 2, y0, y1, x0, x1, limit, 0.0, BEYOND_A)
         if q0 < 0:
             continue
         B = out[q0 // W, q0 % W]
@@ -206,7 +179,7 @@ def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near
             continue
         for s in range(q):
             p = where[s]
-            src = _nearest_behind(out, p // W, p % W, y0, y1, x0, x1, limit)  # q0 is one: never -1
+            src = nearest_where(out, p // W, p % W, y0, y1, x0, x1, limit, 0.0, BEYOND_A)  # q0 is one: never -1
             yy = src // W
             xx = src % W
             dst[t, s] = p
@@ -236,7 +209,7 @@ def _apply(out, labels, with_lab, conf, with_conf, n_mv, dst, val, lab_v, conf_v
     return n
 
 
-def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None, yw=None):
+def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None, yw=None, ranges=None):
     """Open the gaps that footprints' readings ask for, in place (module notes).
 
     Parameters
@@ -255,6 +228,8 @@ def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None
         The output raster's superpixels: a moved pixel takes its source pixel's (in place).
     conf : (H, W) float32, optional
         Per-pixel confidence: a moved pixel takes its source pixel's (in place).
+    ranges : ((h, w), (h, w)) float32, optional
+        :func:`depthkey.upscale._coverage.footprint_ranges` of ``out``, if already measured.
 
     Returns
     -------
@@ -264,12 +239,8 @@ def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None
     H, W = out.shape
     h, w = depth.shape
     row0, col0 = footprint_bounds((H, W), (h, w))
-    if xw is None:
-        xw = np.arange(W)
-    if yw is None:
-        yw = np.arange(H)
     z = np.asarray(depth, np.float64)
-    lo, hi = _footprint_range(out, row0, col0)
+    lo, hi = _footprint_range(out, row0, col0) if ranges is None else ranges
     with np.errstate(invalid="ignore"):
         # the painted reading lies between the footprint's nearest and farthest depth: a cheap
         # bound first, then the reading where it can pass
@@ -284,10 +255,7 @@ def fill_gaps(out, depth, sigma_rel, lab_img, *, labels=None, conf=None, xw=None
     if fi.size == 0:
         return 0
     max_px = int(np.diff(row0).max() * np.diff(col0).max())
-    with_lab = labels is not None
-    with_conf = conf is not None
-    lab_in = labels if with_lab else np.zeros((1, 1), np.int32)
-    conf_in = conf if with_conf else np.zeros((1, 1), np.float32)
+    xw, yw, (with_lab, lab_in), (with_conf, conf_in) = pass_inputs(out, labels, conf, xw, yw)
     moves = _decide(out, lab_in, with_lab, conf_in, with_conf, lab_img, xw, yw, z, lo.astype(np.float64), fi,
                     fj, row0, col0, float(sigma_rel), GAP_NOISE, GAP_REACH, GAP_MIN_SHARE,
                     GAP_MAX_RATIO, max_px)

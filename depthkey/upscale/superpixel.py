@@ -189,7 +189,7 @@ from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
-from ._coverage import coverage_consistent
+from ._coverage import coverage_consistent, footprint_ranges
 from ._gaps import fill_gaps
 from ._thin import l8_of, thin_shifts
 from .interp import HOLE_RADIUS, check_inputs, check_number, far_mask_hr, fill_invalid, resample, rgb_not_finite
@@ -2267,12 +2267,14 @@ def superpixel(
         labels = labels.copy()
     if refine_edges:
         _refine_edges(labels, out, conf, return_confidence, lab_img, xl, yl, k_sigma, model, sxf, syf, refine_edges)
-    if gaps:
-        fill_gaps(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
-                  conf=conf if return_confidence else None, xw=xw, yw=yw)
+    # both passes start from the footprints' depth ranges: measured once unless the gaps move pixels
+    ranges = footprint_ranges(out, (h, w)) if gaps and coverage else None
+    if gaps and fill_gaps(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
+                          conf=conf if return_confidence else None, xw=xw, yw=yw, ranges=ranges):
+        ranges = None
     if coverage:
         coverage_consistent(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
-                            conf=conf if return_confidence else None, xw=xw, yw=yw)
+                            conf=conf if return_confidence else None, xw=xw, yw=yw, ranges=ranges)
 
     mask = far_mask_hr(far, (H, W))
     if mask is not None:
