@@ -829,11 +829,11 @@ def test_gaps_stay_closed_without_agreeing_reading_colour_and_surface_behind():
     # the noise: at 5 % the reading (0.14 m behind) is within 4 stds of the painting
     _, out, reading, lab, _ = _gap_scene()
     unchanged(out, reading, 0.05, lab)
-    # no surface behind within two footprints
-    _, out, reading, lab, _ = _gap_scene(behind_from=48)
+    # the surface behind shows only three footprints away (x >= 40): beyond the reach of two
+    _, out, reading, lab, _ = _gap_scene(behind_from=40)
     unchanged(out, reading, 0.0005, lab)
-    # a reading nearer than the painting (something in front) is not a gap
-    _, out, reading, lab, _ = _gap_scene(B=0.5, behind_from=48)
+    # a reading nearer than the painting (something in front, also seen right of x = 32) is not a gap
+    _, out, reading, lab, _ = _gap_scene(B=0.5)
     unchanged(out, reading, 0.0005, lab)
     # invalid readings are no measurement
     _, out, reading, lab, _ = _gap_scene()
