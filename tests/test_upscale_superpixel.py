@@ -305,6 +305,17 @@ def test_fast_lab_matches_depthkey_color():
     small, lab2 = fast_lab(rgb, scale=2)
     assert small.shape == (30, 15, 3)
     np.testing.assert_allclose(small[0, 0], rgb[:2, :2].mean((0, 1)), rtol=1e-5)
+    np.testing.assert_allclose(lab2, rgb_to_lab(small), atol=2e-3)
+    small3, lab3 = fast_lab(rgb[:-1, :-2], scale=3)  # partial blocks at the far edges
+    assert small3.shape == (20, 10, 3)
+    np.testing.assert_allclose(small3[-1, -1], rgb[57:59, 27:28].mean((0, 1)), rtol=1e-5)
+    np.testing.assert_allclose(lab3, rgb_to_lab(small3), atol=2e-3)
+    # HDR values: the same to float32 precision; absurd finite ones still give finite L*a*b*
+    hdr = rgb * np.float32(1e4)
+    np.testing.assert_allclose(fast_lab(hdr)[1], rgb_to_lab(hdr), rtol=1e-5, atol=1e-2)  # a*, b*: differences of f ~ 20
+    huge = rgb.copy()
+    huge[:2, :2] = 3e38  # its block's mean overflows to inf
+    assert np.isfinite(fast_lab(huge)[1]).all() and np.isfinite(fast_lab(huge, scale=2)[1]).all()
 
 
 def test_given_labels_and_bins_validation():

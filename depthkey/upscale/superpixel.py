@@ -183,7 +183,7 @@ import numpy as np
 from numba import njit, prange
 
 from depthkey._alloc import keep_heap, pad_for
-from depthkey._finite import all_finite, not_finite_bits as _not_finite
+from depthkey._finite import all_finite
 from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
@@ -248,7 +248,7 @@ _NB_CAP = 32  # adjacent superpixels kept per superpixel
 
 
 # --------------------------------------------------------------------------------------
-# colour: scene-linear Rec.709 -> CIE L*a*b* (D65), fast (table of the CIE f function)
+# colour: scene-linear Rec.709 -> CIE L*a*b* (D65), fast (vectorised cube roots)
 
 _M709 = np.array(
     [
@@ -258,108 +258,145 @@ _M709 = np.array(
     ]
 )
 _M709_N = np.ascontiguousarray(_M709 / _M709.sum(axis=1)[:, None], dtype=np.float32)  # / white
-_LUT_N = 16384
-_t = np.linspace(0.0, 1.0, _LUT_N + 1)
 _EPS, _KAPPA = 216.0 / 24389.0, 24389.0 / 27.0
-_LUT = np.where(_t > _EPS, np.cbrt(_t), (_KAPPA * _t + 16.0) / 116.0).astype(np.float32)
-del _t
+_CBRT_MAGIC = 709921077  # bits(t^(1/3)) ~ bits(t) / 3 + this, within ~4 % (as depthkey.color)
+_T_MAX = 1.0e30  # tristimulus ratios are clipped to [0, this]: finite L*a*b* for any finite RGB
+#: Fast-math flags without 'nnan' / 'ninf': the kernels below compare and clip values.
+_FAST = {"contract", "arcp", "nsz", "afn"}
 
 
-@njit(cache=True, inline="always", fastmath=True)
-def _flab(t, lut):
-    """CIE f(t) = t^(1/3) above (6/29)^3, linear below; t < 0 clipped (as depthkey.color)."""
-    if t <= np.float32(0.0):
-        return lut[0]
-    u = t * np.float32(_LUT_N)
-    if u >= np.float32(_LUT_N):
-        return np.float32(np.cbrt(t))
-    i = int(u)
-    fr = u - np.float32(i)
-    return lut[i] + fr * (lut[i + 1] - lut[i])
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _row_lab(t, e, lab_row):
+    """CIE f of the 3w tristimulus ratios ``t`` (X/Xn, Y/Yn, Z/Zn per pixel, interleaved),
+    then L*a*b* into ``lab_row`` (w, 3); ``e`` is a work row of 3w float32.
+
+    In passes that vectorise (no table, no cbrt call): the ratios clipped to [0, _T_MAX], a
+    bit-pattern estimate of their cube roots, two Halley steps ``y <- y (y^3 + 2t) /
+    (2y^3 + t)`` (4e-2 -> 6e-5 -> 1e-7, float32 rounding), and the linear segment below
+    epsilon by selection."""
+    n = t.shape[0]
+    tb = t.view(np.int32)
+    eb = e.view(np.int32)
+    for k in range(n):
+        v = min(max(t[k], np.float32(0.0)), np.float32(_T_MAX))
+        t[k] = v
+    for k in range(n):
+        eb[k] = tb[k] // 3 + _CBRT_MAGIC
+    for k in range(n):
+        v = t[k]
+        y = e[k]
+        y3 = y * y * y
+        y = y * ((y3 + np.float32(2.0) * v) / (np.float32(2.0) * y3 + v))  # the ratio first: no overflow
+        y3 = y * y * y
+        y = y * ((y3 + np.float32(2.0) * v) / (np.float32(2.0) * y3 + v))
+        t[k] = y if v > np.float32(_EPS) else np.float32(_KAPPA / 116.0) * v + np.float32(16.0 / 116.0)
+    for x in range(lab_row.shape[0]):
+        fx = t[3 * x]
+        fy = t[3 * x + 1]
+        fz = t[3 * x + 2]
+        lab_row[x, 0] = np.float32(116.0) * fy - np.float32(16.0)
+        lab_row[x, 1] = np.float32(500.0) * (fx - fy)
+        lab_row[x, 2] = np.float32(200.0) * (fy - fz)
 
 
-@njit(cache=True, inline="always", fastmath=True)
-def _to_lab(r, g, b, m, lut, lab, y, x):
-    fx = _flab(m[0, 0] * r + m[0, 1] * g + m[0, 2] * b, lut)
-    fy = _flab(m[1, 0] * r + m[1, 1] * g + m[1, 2] * b, lut)
-    fz = _flab(m[2, 0] * r + m[2, 1] * g + m[2, 2] * b, lut)
-    lab[y, x, 0] = np.float32(116.0) * fy - np.float32(16.0)
-    lab[y, x, 1] = np.float32(500.0) * (fx - fy)
-    lab[y, x, 2] = np.float32(200.0) * (fy - fz)
+@njit(cache=True, inline="always")
+def _any_not_finite(u):
+    """Any of the float32 bit patterns ``u`` (1-D uint32) is NaN or inf (branch-free, vectorises)."""
+    acc = np.uint32(0)
+    for k in range(u.shape[0]):
+        acc |= np.uint32((u[k] & np.uint32(0x7F800000)) == np.uint32(0x7F800000))
+    return acc != 0
 
 
-@njit(cache=True, parallel=True, fastmath=True)
-def _lab_kernel(rgb, bits, m, lut, lab, bad):  # pragma: no cover - numba
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _row_ratios(r, g, b, m, t, x):
+    t[3 * x] = m[0, 0] * r + m[0, 1] * g + m[0, 2] * b
+    t[3 * x + 1] = m[1, 0] * r + m[1, 1] * g + m[1, 2] * b
+    t[3 * x + 2] = m[2, 0] * r + m[2, 1] * g + m[2, 2] * b
+
+
+@njit(cache=True, parallel=True, fastmath=_FAST)
+def _lab_kernel(rgb, bits, m, lab, bad):  # pragma: no cover - numba
     H, W, _ = rgb.shape
     for y in prange(H):
+        if _any_not_finite(bits[y].reshape(3 * W)):
+            bad[y] = True  # never converted: the caller raises
+            continue
+        t = np.empty(3 * W, np.float32)
+        e = np.empty(3 * W, np.float32)
+        row = rgb[y]
         for x in range(W):
-            if _not_finite(bits[y, x, 0]) or _not_finite(bits[y, x, 1]) or _not_finite(bits[y, x, 2]):
-                bad[y] = True  # never converted: the caller raises
-                continue
-            _to_lab(rgb[y, x, 0], rgb[y, x, 1], rgb[y, x, 2], m, lut, lab, y, x)
+            _row_ratios(row[x, 0], row[x, 1], row[x, 2], m, t, x)
+        _row_lab(t, e, lab[y])
 
 
-@njit(cache=True, parallel=True, fastmath=True)
-def _lab_down_kernel(rgb, bits, s, m, lut, small, lab, bad):  # pragma: no cover - numba
+@njit(cache=True, parallel=True, fastmath=_FAST)
+def _lab_down_kernel(rgb, bits, s, m, small, lab, bad):  # pragma: no cover - numba
     """Box-downsample ``rgb`` by ``s`` into ``small`` and convert it to L*a*b* ``lab``; a
-    block with a NaN/inf value is flagged in ``bad`` (per output row) and not converted."""
+    block with a NaN/inf value is flagged in ``bad`` (per output row) and not converted.
+
+    A NaN/inf input makes its block's mean NaN/inf, so the means are tested (a quarter of
+    the values at ``s = 2``); only a row whose means fail is tested value by value (a
+    finite block can overflow to inf: absurd values, converted all the same)."""
     H, W, _ = rgb.shape
     h, w, _ = lab.shape
-    if s == 2 and H % 2 == 0 and W % 2 == 0:
-        q = np.float32(0.25)
-        for y in prange(h):
-            y0 = 2 * y
+    for y in prange(h):
+        t = np.empty(3 * w, np.float32)
+        e = np.empty(3 * w, np.float32)
+        srow = small[y]
+        y0 = y * s
+        y1 = min(H, y0 + s)
+        if s == 2 and y1 == y0 + 2 and W % 2 == 0:
+            q = np.float32(0.25)
+            a = rgb[y0]
+            c = rgb[y0 + 1]
             for x in range(w):
                 x0 = 2 * x
-                nf = False
-                for c in range(3):
-                    nf = nf or _not_finite(bits[y0, x0, c]) or _not_finite(bits[y0, x0 + 1, c]) \
-                        or _not_finite(bits[y0 + 1, x0, c]) or _not_finite(bits[y0 + 1, x0 + 1, c])
-                if nf:
-                    bad[y] = True
-                    continue
-                r = q * (rgb[y0, x0, 0] + rgb[y0, x0 + 1, 0] + rgb[y0 + 1, x0, 0] + rgb[y0 + 1, x0 + 1, 0])
-                g = q * (rgb[y0, x0, 1] + rgb[y0, x0 + 1, 1] + rgb[y0 + 1, x0, 1] + rgb[y0 + 1, x0 + 1, 1])
-                b = q * (rgb[y0, x0, 2] + rgb[y0, x0 + 1, 2] + rgb[y0 + 1, x0, 2] + rgb[y0 + 1, x0 + 1, 2])
-                small[y, x, 0] = r
-                small[y, x, 1] = g
-                small[y, x, 2] = b
-                _to_lab(r, g, b, m, lut, lab, y, x)
-        return
-    for y in prange(h):
-        for x in range(w):
-            r = np.float32(0.0)
-            g = np.float32(0.0)
-            b = np.float32(0.0)
-            n = 0
+                r = q * (a[x0, 0] + a[x0 + 1, 0] + c[x0, 0] + c[x0 + 1, 0])
+                g = q * (a[x0, 1] + a[x0 + 1, 1] + c[x0, 1] + c[x0 + 1, 1])
+                b = q * (a[x0, 2] + a[x0 + 1, 2] + c[x0, 2] + c[x0 + 1, 2])
+                srow[x, 0] = r
+                srow[x, 1] = g
+                srow[x, 2] = b
+                _row_ratios(r, g, b, m, t, x)
+        else:
+            for x in range(w):
+                r = np.float32(0.0)
+                g = np.float32(0.0)
+                b = np.float32(0.0)
+                x1 = min(W, x * s + s)
+                for yy in range(y0, y1):
+                    for xx in range(x * s, x1):
+                        r += rgb[yy, xx, 0]
+                        g += rgb[yy, xx, 1]
+                        b += rgb[yy, xx, 2]
+                inv = np.float32(1.0) / np.float32((y1 - y0) * (x1 - x * s))
+                r *= inv
+                g *= inv
+                b *= inv
+                srow[x, 0] = r
+                srow[x, 1] = g
+                srow[x, 2] = b
+                _row_ratios(r, g, b, m, t, x)
+        if _any_not_finite(srow.reshape(3 * w).view(np.uint32)):
             nf = False
-            for yy in range(y * s, min(H, y * s + s)):
-                for xx in range(x * s, min(W, x * s + s)):
-                    nf = nf or _not_finite(bits[yy, xx, 0]) or _not_finite(bits[yy, xx, 1]) \
-                        or _not_finite(bits[yy, xx, 2])
-                    r += rgb[yy, xx, 0]
-                    g += rgb[yy, xx, 1]
-                    b += rgb[yy, xx, 2]
-                    n += 1
+            for yy in range(y0, y1):
+                nf = nf or _any_not_finite(bits[yy].reshape(3 * W))
             if nf:
                 bad[y] = True
                 continue
-            inv = np.float32(1.0) / np.float32(n)
-            r *= inv
-            g *= inv
-            b *= inv
-            small[y, x, 0] = r
-            small[y, x, 1] = g
-            small[y, x, 2] = b
-            _to_lab(r, g, b, m, lut, lab, y, x)
+        _row_lab(t, e, lab[y])
 
 
 def fast_lab(rgb, *, scale: int = 1):
     """Scene-linear Rec.709 RGB -> CIE L*a*b* (D65), optionally box-downsampled first.
 
     The conversion of :func:`depthkey.color.rgb_to_lab` (CIE 15:2004, Eq. 8.3-8.8, negative
-    tristimulus values clipped) to within 2e-4 L*a*b* units, with the cube-root function
-    tabulated (16384 linear segments on [0, 1], exact above), several times faster.
+    tristimulus values clipped) in float32, to within 4e-4 L*a*b* units for RGB in [0, 1]
+    (relative 2e-7 above), several times faster: its cube roots are a bit-pattern estimate
+    refined by two Halley steps, in loops that vectorise (4.3 / 1.6 ms at 1080p, full / half
+    resolution, two threads; a table of the cube root took 6.6 / 3.0 ms). Tristimulus
+    ratios above 1e30 are clipped there, so any finite RGB gives finite L*a*b*.
 
     Parameters
     ----------
@@ -387,14 +424,14 @@ def fast_lab(rgb, *, scale: int = 1):
     if s == 1:
         lab = np.empty((H, W, 3), np.float32)
         bad = np.zeros(H, np.bool_)
-        _lab_kernel(rgb, bits, _M709_N, _LUT, lab, bad)
+        _lab_kernel(rgb, bits, _M709_N, lab, bad)
         small = rgb
     else:
         h, w = -(-H // s), -(-W // s)
         small = np.empty((h, w, 3), np.float32)
         lab = np.empty((h, w, 3), np.float32)
         bad = np.zeros(h, np.bool_)
-        _lab_down_kernel(rgb, bits, s, _M709_N, _LUT, small, lab, bad)
+        _lab_down_kernel(rgb, bits, s, _M709_N, small, lab, bad)
     if bad.any():
         raise rgb_not_finite(rgb)
     return small, lab
