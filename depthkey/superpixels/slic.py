@@ -69,14 +69,21 @@ def _grid(h: int, w: int, n_segments: int):
 
 
 @numba.njit(cache=True, parallel=True)
-def _planes(lab, lp, ap, bp, pref):
-    """Fill the L*, a*, b* planes (H, W) and the per-row prefix sums of L*a*b*
+def _planes(lab, lp, ap, bp, pref, prefix=True):
+    """Fill the L*, a*, b* planes (H, W) and (``prefix``) the per-row prefix sums of L*a*b*
     (H, W + 1, 3), all float32, from an (H, W, 3) image.
 
     A row sums to at most ~2e5, so a run's sum, the difference of two prefix sums, is
     exact to ~0.03 and a superpixel's mean to ~1e-4 L*a*b* units.
     """
     h, w, _ = lab.shape
+    if not prefix:  # one k-means pass and no connectivity step: the sums go unread
+        for y in prange(h):
+            for x in range(w):
+                lp[y, x] = lab[y, x, 0]
+                ap[y, x] = lab[y, x, 1]
+                bp[y, x] = lab[y, x, 2]
+        return
     for y in prange(h):
         s0 = np.float32(0.0)
         s1 = np.float32(0.0)
@@ -520,7 +527,7 @@ def slic_lab(lab_img, n_segments, compactness, max_num_iter, min_size_factor, en
     labels = np.empty((h, w), dtype=np.int32)
     lp, ap, bp, pref = _work_arrays(h, w)
     with chunksize(1):
-        _planes(lab_img, lp, ap, bp, pref)
+        _planes(lab_img, lp, ap, bp, pref, check_finite or max_num_iter > 1 or enforce_connectivity)
         if check_finite and not all_finite(pref[:, w]):
             # a NaN / inf in a row makes the row's sum non-finite (so does an overflow
             # of absurd finite values): the exact check and its message

@@ -618,6 +618,7 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks, l8): 
             bx[lab, 1] = -1
             bx[lab, 2] = W
             bx[lab, 3] = -1
+        cand = np.empty(W, np.int64)
         for y in range(c * rows, min(H, (c + 1) * rows)):
             row = labels[y]
             lrow = lab_img[yl[y]]
@@ -671,10 +672,20 @@ def _raster_stats(labels, n, lab_img, xl, yl, use_lab, adj, cap, n_chunks, l8): 
             row_end[y] = r_i
             if adj and y + 1 < H:
                 nxt = labels[y + 1]
-                for x in range(W):
+                # the columns where the pair (row, next row) starts anew with two labels,
+                # gathered branch-free (a pair repeated along a boundary is linked once)
+                cand[0] = 0
+                m = 1 if row[0] != nxt[0] else 0
+                for x in range(1, W):
                     a = row[x]
                     b = nxt[x]
-                    if a != b and (a != pa or b != pb):  # runs along a boundary repeat the pair
+                    cand[m] = x
+                    m += (a != b) & ((a != row[x - 1]) | (b != nxt[x - 1]))
+                for u in range(m):
+                    x = cand[u]
+                    a = row[x]
+                    b = nxt[x]
+                    if a != pa or b != pb:
                         if lc[a, 1] != b:
                             lc[a, 1] = b
                             _link(nbc, nc, a, b, cap)
@@ -1358,16 +1369,7 @@ def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iteration
     tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
     z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), (nb, n_nb), tol,
                                          iterations=iterations, planes=True)
-    out = model.copy()
-    ok = np.isfinite(z)
-    out[ok, 0] = z[ok]
-    out[ok, 1] = gx[ok]
-    out[ok, 2] = gy[ok]
-    out[ok, 3] = cx[ok]
-    out[ok, 4] = cy[ok]
-    out[ok, 5] = zlo[ok]
-    out[ok, 6] = zhi[ok]
-    return out
+    return np.where(np.isfinite(z)[:, None], np.stack((z, gx, gy, cx, cy, zlo, zhi), axis=1), model)
 
 
 @njit(cache=True, inline="always")
