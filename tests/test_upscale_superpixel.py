@@ -306,6 +306,8 @@ def test_fast_lab_matches_depthkey_color():
     assert small.shape == (30, 15, 3)
     np.testing.assert_allclose(small[0, 0], rgb[:2, :2].mean((0, 1)), rtol=1e-5)
     np.testing.assert_allclose(lab2, rgb_to_lab(small), atol=2e-3)
+    none, lab2b = fast_lab(rgb, scale=2, with_small=False)  # the means are not kept
+    assert none is None and np.array_equal(lab2b, lab2)
     small3, lab3 = fast_lab(rgb[:-1, :-2], scale=3)  # partial blocks at the far edges
     assert small3.shape == (20, 10, 3)
     np.testing.assert_allclose(small3[-1, -1], rgb[57:59, 27:28].mean((0, 1)), rtol=1e-5)

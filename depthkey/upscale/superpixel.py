@@ -331,9 +331,10 @@ def _lab_kernel(rgb, bits, m, lab, bad):  # pragma: no cover - numba
 
 
 @njit(cache=True, parallel=True, fastmath=_FAST)
-def _lab_down_kernel(rgb, bits, s, m, small, lab, bad):  # pragma: no cover - numba
+def _lab_down_kernel(rgb, bits, s, m, small, lab, bad, keep):  # pragma: no cover - numba
     """Box-downsample ``rgb`` by ``s`` into ``small`` and convert it to L*a*b* ``lab``; a
     block with a NaN/inf value is flagged in ``bad`` (per output row) and not converted.
+    Without ``keep`` the means go to a row buffer instead (``small`` is not written).
 
     A NaN/inf input makes its block's mean NaN/inf, so the means are tested (a quarter of
     the values at ``s = 2``); only a row whose means fail is tested value by value (a
@@ -343,7 +344,7 @@ def _lab_down_kernel(rgb, bits, s, m, small, lab, bad):  # pragma: no cover - nu
     for y in prange(h):
         t = np.empty(3 * w, np.float32)
         e = np.empty(3 * w, np.float32)
-        srow = small[y]
+        srow = small[y] if keep else np.empty((w, 3), np.float32)
         y0 = y * s
         y1 = min(H, y0 + s)
         if s == 2 and y1 == y0 + 2 and W % 2 == 0:
@@ -388,7 +389,7 @@ def _lab_down_kernel(rgb, bits, s, m, small, lab, bad):  # pragma: no cover - nu
         _row_lab(t, e, lab[y])
 
 
-def fast_lab(rgb, *, scale: int = 1):
+def fast_lab(rgb, *, scale: int = 1, with_small: bool = True):
     """Scene-linear Rec.709 RGB -> CIE L*a*b* (D65), optionally box-downsampled first.
 
     The conversion of :func:`depthkey.color.rgb_to_lab` (CIE 15:2004, Eq. 8.3-8.8, negative
@@ -404,10 +405,13 @@ def fast_lab(rgb, *, scale: int = 1):
         Scene-linear Rec.709 RGB.
     scale : int
         Box-downsampling factor applied before the conversion (1 = none).
+    with_small : bool
+        Return the downsampled RGB (default); without it ``small`` is None and never written
+        (6 MB less memory traffic at 1080p, ``scale=2``).
 
     Returns
     -------
-    small : (ceil(H / scale), ceil(W / scale), 3) float32
+    small : (ceil(H / scale), ceil(W / scale), 3) float32 or None
         The downsampled RGB (``rgb`` itself when ``scale == 1``).
     lab : same shape, float32
         L*, a*, b*.
@@ -428,10 +432,12 @@ def fast_lab(rgb, *, scale: int = 1):
         small = rgb
     else:
         h, w = -(-H // s), -(-W // s)
-        small = np.empty((h, w, 3), np.float32)
+        keep = bool(with_small)
+        small = np.empty((h, w, 3) if keep else (1, 1, 3), np.float32)
         lab = np.empty((h, w, 3), np.float32)
         bad = np.zeros(h, np.bool_)
-        _lab_down_kernel(rgb, bits, s, _M709_N, small, lab, bad)
+        _lab_down_kernel(rgb, bits, s, _M709_N, small, lab, bad, keep)
+        small = small if keep else None
     if bad.any():
         raise rgb_not_finite(rgb)
     return small, lab
@@ -1907,8 +1913,8 @@ def _segment(rgb, segmentation, n, compactness, seed, scale, iterations, connect
         )
     name = segmentation.lower()
     H, W = rgb.shape[:2]
-    small, lab = fast_lab(rgb, scale=scale)
-    n = max(1, min(int(n), small.shape[0] * small.shape[1]))
+    small, lab = fast_lab(rgb, scale=scale, with_small=name != "slic")  # SLIC reads the L*a*b* only
+    n = max(1, min(int(n), lab.shape[0] * lab.shape[1]))
     if name == "slic":  # straight to the kernel: fast_lab made the L*a*b* of a checked, finite frame
         from depthkey.superpixels._common import validate_positive
         from depthkey.superpixels.slic import DEFAULTS, slic_lab
