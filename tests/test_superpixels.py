@@ -426,9 +426,9 @@ def test_enforce_connectivity_bad_input():
                              image=np.zeros((2, 3, 3), np.float32))
 
 
-def test_slic_connectivity_from_prefix_sums_matches_public_helper():
-    # slic() feeds the connectivity step its prefix sums; the result must be what
-    # enforce_connectivity(labels, image=lab) gives on the raw k-means labels
+def test_slic_connectivity_matches_public_helper():
+    # slic()'s connectivity step on the raw k-means labels must be what
+    # enforce_connectivity(labels, image=lab) gives
     import math
 
     from depthkey.superpixels import _common, slic as slic_mod
@@ -439,14 +439,12 @@ def test_slic_connectivity_from_prefix_sums_matches_public_helper():
     ny, nx = slic_mod._grid(h, w, 150)
     step = math.sqrt(h * w / (ny * nx))
     raw = np.empty((h, w), np.int32)
-    pref = np.empty((h, w + 1, 3), np.float32)
     slic_mod._slic_kernel(lab, ny, nx, (10.0 / step) ** 2, 10, np.empty((h, w), np.float32),
-                          np.empty((h, w), np.float32), np.empty((h, w), np.float32), pref,
-                          raw)
+                          np.empty((h, w), np.float32), np.empty((h, w), np.float32), raw)
     min_size = int(0.5 * h * w / (ny * nx))
     expected = enforce_connectivity(raw, min_size=min_size, image=lab)
     got = raw.copy()
-    _common._enforce_connectivity_kernel(got, min_size, pref, got, True)
+    _common._enforce_connectivity_kernel(got, min_size, lab, got)
     assert np.array_equal(got, expected)
     # slic() runs the in-place variant, which numbers the same segments differently
     assert same_partition(slic_mod.slic(img, n_segments=150), expected)

@@ -1,7 +1,6 @@
 """SLIC superpixels (Achanta et al. 2012): our own numba implementation.
 
-The image is converted once to CIE L*a*b* (float32), split into three planes and given
-per-row prefix sums. Seeds start at the centres of a regular grid of interval
+The image is converted once to CIE L*a*b* (float32) and split into three planes. Seeds start at the centres of a regular grid of interval
 ``S = sqrt(N / K)`` and are moved to the lowest-gradient position of their 3x3
 neighbourhood. Each k-means iteration is one parallel pass over the grid-cell rows
 (dynamically scheduled, one cell row per chunk) that
@@ -14,8 +13,8 @@ neighbourhood. Each k-means iteration is one parallel pass over the grid-cell ro
    ``j-1..j+1``, SIMD-vectorised by LLVM (float32; short runs are padded to the vector
    width and the padding masked, so no scalar remainder loop runs);
 2. accumulates the new centres in the same pass (fused update): the runs of equal labels
-   along the row just assigned are summed with the prefix sums into a small per-cell-row
-   buffer, which is reduced in a fixed order, so the result does not depend on the
+   along the row just assigned are summed from the row's planes, still in cache, into a
+   small per-cell-row buffer, which is reduced in a fixed order, so the result does not depend on the
    number of threads.
 
 The colour part of the distance is evaluated expanded (``-2 p.c + |c|^2``, the pixel's
@@ -25,10 +24,10 @@ The iteration count is always ``max_num_iter`` (no early stop), as in scikit-ima
 connectivity step follows: one-pixel fragments are handed to the neighbouring cluster
 nearest in Eq. 5 distance during the last pass, then
 :func:`~depthkey.superpixels._common.connectivity_in_place` (the step of
-``enforce_connectivity``, fed the prefix sums) splits every label into 4-connected
+``enforce_connectivity``) splits every label into 4-connected
 components and merges those smaller than ``min_size_factor * N / K`` into the most
 similar neighbouring segment, rewriting only the runs whose label changes. The work
-arrays (planes, prefix sums) are kept per thread between calls of the same image size.
+arrays (the planes) are kept per thread between calls of the same image size.
 """
 
 from __future__ import annotations
@@ -69,28 +68,13 @@ def _grid(h: int, w: int, n_segments: int):
 
 
 @numba.njit(cache=True, parallel=True)
-def _planes(lab, lp, ap, bp, pref, prefix=True):
-    """Fill the L*, a*, b* planes (H, W) and (``prefix``) the per-row prefix sums of L*a*b*
-    (H, W + 1, 3), all float32, from an (H, W, 3) image.
-
-    A row sums to at most ~2e5, so a run's sum, the difference of two prefix sums, is
-    exact to ~0.03 and a superpixel's mean to ~1e-4 L*a*b* units.
-    """
+def _planes(lab, lp, ap, bp, rowsum):
+    """Fill the L*, a*, b* planes (H, W), float32, from an (H, W, 3) image, and every row's
+    sum of its values in ``rowsum`` (H,) (a NaN / inf makes it non-finite: the cheap half of
+    the finiteness test)."""
     h, w, _ = lab.shape
-    if not prefix:  # one k-means pass and no connectivity step: the sums go unread
-        for y in prange(h):
-            for x in range(w):
-                lp[y, x] = lab[y, x, 0]
-                ap[y, x] = lab[y, x, 1]
-                bp[y, x] = lab[y, x, 2]
-        return
     for y in prange(h):
-        s0 = np.float32(0.0)
-        s1 = np.float32(0.0)
-        s2 = np.float32(0.0)
-        pref[y, 0, 0] = 0.0
-        pref[y, 0, 1] = 0.0
-        pref[y, 0, 2] = 0.0
+        s = np.float32(0.0)
         for x in range(w):
             v0 = lab[y, x, 0]
             v1 = lab[y, x, 1]
@@ -98,12 +82,8 @@ def _planes(lab, lp, ap, bp, pref, prefix=True):
             lp[y, x] = v0
             ap[y, x] = v1
             bp[y, x] = v2
-            s0 += v0
-            s1 += v1
-            s2 += v2
-            pref[y, x + 1, 0] = s0
-            pref[y, x + 1, 1] = s1
-            pref[y, x + 1, 2] = s2
+            s += v0 + v1 + v2
+        rowsum[y] = s
 
 
 @numba.njit(cache=True, nogil=True)
@@ -223,7 +203,7 @@ def _three_seeds(lr, ar, br, xf, bd, bs, lo, hi, hi_pad, masked, sw,
 
 
 @numba.njit(cache=True, parallel=True, fastmath=_FAST)
-def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
+def _assign_accumulate(lp, ap, bp, cen, rows, cols, xf, weight, labels, part,
                        accumulate, fix_islands):
     """One fused SLIC pass: assignment (Eq. 5) + centre sums, parallel over cell rows.
 
@@ -296,22 +276,28 @@ def _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, pa
             if not accumulate:
                 continue
             # fused update: find the runs of equal labels along the row (branch-free),
-            # then add each run's sums from the prefix sums
+            # then add each run's sums (the row's planes are still in cache)
             nb = 1
             bnd[0] = 0
             for x in range(1, w):
                 bnd[nb] = x
                 nb += bs[x] != bs[x - 1]
             bnd[nb] = w
-            pr = pref[y]
             for r in range(nb):
                 x0 = bnd[r]
                 x1 = bnd[r + 1]
                 n = x1 - x0
                 q = np.uint64(bs[x0] - base)  # seed (ci - 1 + rr, j) -> rr * nx + j
-                acc[q, 0] += pr[x1, 0] - pr[x0, 0]
-                acc[q, 1] += pr[x1, 1] - pr[x0, 1]
-                acc[q, 2] += pr[x1, 2] - pr[x0, 2]
+                s0 = np.float32(0.0)
+                s1 = np.float32(0.0)
+                s2 = np.float32(0.0)
+                for x in range(x0, x1):
+                    s0 += lr[x]
+                    s1 += ar[x]
+                    s2 += br[x]
+                acc[q, 0] += s0
+                acc[q, 1] += s1
+                acc[q, 2] += s2
                 acc[q, 3] += y * n
                 acc[q, 4] += 0.5 * n * (x0 + x1 - 1)
                 acc[q, 5] += n
@@ -370,16 +356,16 @@ def _update_centres(cen, part):
 
 
 @numba.njit(cache=True)
-def _slic_kernel(lab, ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
-    """SLIC on an L*a*b* image into ``labels``; ``lp, ap, bp, pref`` are work arrays
-    (allocated by the caller with NumPy, whose large allocations use huge pages:
-    page-faulting 50 MB of fresh 4 kB pages costs more than a k-means iteration)."""
-    _planes(lab, lp, ap, bp, pref)
-    _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, pref, labels)
+def _slic_kernel(lab, ny, nx, weight, n_iter, lp, ap, bp, labels):
+    """SLIC on an L*a*b* image into ``labels``; ``lp, ap, bp`` are work arrays (allocated
+    by the caller with NumPy, whose large allocations use huge pages: page-faulting 25 MB
+    of fresh 4 kB pages costs about a k-means iteration)."""
+    _planes(lab, lp, ap, bp, np.empty(lab.shape[0], np.float32))
+    _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, labels)
 
 
 @numba.njit(cache=True)
-def _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
+def _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, labels):
     """:func:`_slic_kernel` after :func:`_planes`."""
     h, w = lp.shape
     rows = _cell_bounds(h, ny)
@@ -389,7 +375,7 @@ def _slic_iterate(ny, nx, weight, n_iter, lp, ap, bp, pref, labels):
     part = np.zeros((ny, 3 * nx, 6), dtype=np.float64)
     for it in range(n_iter):
         last = it + 1 == n_iter
-        _assign_accumulate(lp, ap, bp, pref, cen, rows, cols, xf, weight, labels, part,
+        _assign_accumulate(lp, ap, bp, cen, rows, cols, xf, weight, labels, part,
                            not last, last)
         if not last:
             _update_centres(cen, part)
@@ -399,14 +385,14 @@ _WORK = threading.local()
 
 
 def _work_arrays(h, w):
-    """The L*, a*, b* planes and prefix sums (``_slic_kernel``'s work arrays, ~50 MB at
+    """The L*, a*, b* planes and the row sums (``_slic_kernel``'s work arrays, ~25 MB at
     1920x1080), kept per thread for the last image size: every element is overwritten
     before it is read, and fresh memory would cost the kernel's page faults and zeroing
-    of 50 MB on every call (~6 ms at 1080p, a tenth of a SLIC run)."""
+    of 25 MB on every call (~3 ms at 1080p)."""
     arrays = getattr(_WORK, "arrays", None)
     if arrays is None or arrays[0].shape != (h, w):
         arrays = (np.empty((h, w), np.float32), np.empty((h, w), np.float32),
-                  np.empty((h, w), np.float32), np.empty((h, w + 1, 3), np.float32))
+                  np.empty((h, w), np.float32), np.empty(h, np.float32))
         _WORK.arrays = arrays
     return arrays
 
@@ -525,16 +511,16 @@ def slic_lab(lab_img, n_segments, compactness, max_num_iter, min_size_factor, en
     # dynamic scheduling, one cell row per chunk: a thread that the OS preempts (on a
     # shared machine) then holds up the end of a pass by one cell row, not half the image
     labels = np.empty((h, w), dtype=np.int32)
-    lp, ap, bp, pref = _work_arrays(h, w)
+    lp, ap, bp, rowsum = _work_arrays(h, w)
     with chunksize(1):
-        _planes(lab_img, lp, ap, bp, pref, check_finite or max_num_iter > 1 or enforce_connectivity)
-        if check_finite and not all_finite(pref[:, w]):
+        _planes(lab_img, lp, ap, bp, rowsum)
+        if check_finite and not all_finite(rowsum):
             # a NaN / inf in a row makes the row's sum non-finite (so does an overflow
             # of absurd finite values): the exact check and its message
             validate_image(lab_img, f"{where} (lab)")
-        _slic_iterate(ny, nx, (compactness / step) ** 2, max_num_iter, lp, ap, bp, pref, labels)
-    # connectivity step (_common.enforce_connectivity, fed SLIC's prefix sums so that a
-    # fragment's mean colour costs O(1) per run); painted in place
+        _slic_iterate(ny, nx, (compactness / step) ** 2, max_num_iter, lp, ap, bp, labels)
+    # connectivity step (_common.enforce_connectivity: a fragment's mean colour from the
+    # L*a*b* image, summed over the runs of the fragments that take part); painted in place
     if enforce_connectivity:
-        connectivity_in_place(labels, int(float(min_size_factor) * h * w / k), pref, True)
+        connectivity_in_place(labels, int(float(min_size_factor) * h * w / k), lab_img)
     return labels
