@@ -307,35 +307,48 @@ def _windows(depth, share, zbar, zmin, zmax, sigma_rel, r, sigmas, tstat, min_pt
     return delta, tested
 
 
+@njit(cache=True, inline="always")
+def _add_runs(labels, y0, y1, x0, x1, d, s, k, with_s):  # pragma: no cover - numba
+    """Add a footprint's pixels per label to ``k``, or (``with_s``) ``d`` times them to ``s``."""
+    for y in range(y0, y1):
+        row = labels[y]
+        x = x0
+        while x < x1:  # the runs of one label along the row: a product, not a sum per pixel
+            lab = row[x]
+            e = x + 1
+            while e < x1 and row[e] == lab:
+                e += 1
+            if with_s:
+                s[lab] += d * (e - x)
+            else:
+                k[lab] += e - x
+            x = e
+
+
 @njit(cache=True)
-def _label_shifts(labels, row0, col0, delta, tested, n):  # pragma: no cover - numba
+def _label_shifts(labels, row0, col0, delta, tested, count):  # pragma: no cover - numba
     """Per superpixel, the mean of its samples' corrections over its pixels in tested samples,
-    and whether it has any such pixel."""
+    and whether it has any such pixel (``count``: every superpixel's pixels).
+
+    The footprints tile the raster, so a superpixel's pixels in tested samples are its count
+    less those in untested ones, and only the few untested samples and those with a
+    correction are walked (the sums of the corrections in raster order, as over all)."""
     h, w = delta.shape
+    n = count.size
     s = np.zeros(n)
-    k = np.zeros(n)
+    off = np.zeros(n, np.int64)  # pixels in untested samples
     for i in range(h):
         for j in range(w):
             if not tested[i, j]:
-                continue
-            d = delta[i, j]
-            x0 = col0[j]
-            x1 = col0[j + 1]
-            for y in range(row0[i], row0[i + 1]):
-                row = labels[y]
-                x = x0
-                while x < x1:  # the runs of one label along the row: a product, not a sum per pixel
-                    lab = row[x]
-                    e = x + 1
-                    while e < x1 and row[e] == lab:
-                        e += 1
-                    s[lab] += d * (e - x)
-                    k[lab] += e - x
-                    x = e
-    known = k > 0
+                _add_runs(labels, row0[i], row0[i + 1], col0[j], col0[j + 1], 0.0, s, off, False)
+            elif delta[i, j] != 0.0:
+                _add_runs(labels, row0[i], row0[i + 1], col0[j], col0[j + 1], delta[i, j], s, off[:0], True)
+    known = np.empty(n, np.bool_)
     for lab in range(n):
-        if known[lab]:
-            s[lab] /= k[lab]
+        kk = count[lab] - off[lab]
+        known[lab] = kk > 0
+        if kk > 0:
+            s[lab] /= kk
     return s, known
 
 
@@ -423,7 +436,7 @@ def thin_shifts(out, labels, lightness, depth, sigma_rel, z0, count, pbox, adjac
     pad = np.pad(acc, 1).astype(np.int32)
     nb = sum(pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dy in (-1, 0, 1) for dx in (-1, 0, 1)) - acc
     delta = np.where(acc & (nb >= THIN_SUPPORT), delta, 0.0)
-    shifts, known = _label_shifts(labels, row0, col0, delta, tested, n)
+    shifts, known = _label_shifts(labels, row0, col0, delta, tested, count.astype(np.int64))
     shifts = _spread(shifts, known, np.asarray(z0, np.float64), count.astype(np.float64), adjacency[0], adjacency[1],
                      float(sigma_rel), THIN_SIGMAS, THIN_SPREAD)
     _apply(out, labels, pbox, shifts)
