@@ -149,21 +149,62 @@ def _snap(z, mlab, nb, n_nb, tol_rel, min_tol, colour, ratio, rounds, held):  # 
 
 
 @njit(cache=True, parallel=True)
-def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # pragma: no cover - numba
+def label_runs(labels):  # pragma: no cover - numba
+    """The runs of equal labels of every row of ``labels``: ``(run_x0, run_lab, row_beg,
+    row_end)``, row ``y``'s runs being ``row_beg[y]:row_end[y]`` (the layout of the
+    upscaler's raster statistics)."""
+    H, W = labels.shape
+    run_x0 = np.empty(H * W + 1, np.int32)
+    run_lab = np.empty(H * W + 1, np.int32)
+    row_beg = np.empty(H, np.int64)
+    row_end = np.empty(H, np.int64)
+    for y in prange(H):
+        r = y * W
+        row_beg[y] = r
+        x = 0
+        while x < W:
+            lab = labels[y, x]
+            x1 = x + 1
+            while x1 < W and labels[y, x1] == lab:
+                x1 += 1
+            run_x0[r] = x
+            run_lab[r] = lab
+            r += 1
+            x = x1
+        row_end[y] = r
+    return run_x0, run_lab, row_beg, row_end
+
+
+@njit(cache=True, parallel=True)
+def _measured(labels, runs, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # pragma: no cover - numba
+    run_x0, run_lab, row_beg, row_end = runs
     n = z.size
     wide = np.zeros(n, np.bool_)
     for i in prange(ry.size - 1):  # footprint rows
         seen = np.empty(64, np.int32)  # the block's distinct labels
+        ptr = np.empty(ry[i + 1] - ry[i], np.int64)  # per pixel row: the run at the block's left edge
+        for y in range(ry[i], ry[i + 1]):
+            ptr[y - ry[i]] = row_beg[y]
         for j in range(rx.size - 1):
+            x0 = rx[j]
+            x1 = rx[j + 1]
             zlo = lo0 = lo1 = lo2 = np.inf
             zhi = hi0 = hi1 = hi2 = -np.inf
             pure = True
             n_seen = 0
             prev = -1
             for y in range(ry[i], ry[i + 1]):
-                for x in range(rx[j], rx[j + 1]):
-                    k = labels[y, x]
-                    if k == prev:  # runs of one label: most pixels
+                # the labels in raster order, a run at a time (a pixel-wise walk visits the
+                # same sequence once repeats are skipped)
+                r = ptr[y - ry[i]]
+                re = row_end[y]
+                while r + 1 < re and run_x0[r + 1] <= x0:
+                    r += 1
+                ptr[y - ry[i]] = r
+                while r < re and run_x0[r] < x1:
+                    k = run_lab[r]
+                    r += 1
+                    if k == prev:  # the same label across a row change
                         continue
                     prev = k
                     new = True
@@ -221,7 +262,7 @@ def _measured(labels, ry, rx, z, mlab, nb, n_nb, tol_rel, min_tol, colour):  # p
 
 
 def measured(z, mlab, labels, sample_shape, adjacency, sigma_rel, *, min_tol=0.002, sigmas=SNAP_SIGMAS,
-             colour=SNAP_COLOUR):
+             colour=SNAP_COLOUR, runs=None):
     """Which superpixels' depths were measured (module notes): ``(n,)`` bool.
 
     Parameters
@@ -233,6 +274,9 @@ def measured(z, mlab, labels, sample_shape, adjacency, sigma_rel, *, min_tol=0.0
     sample_shape : (h, w)
         The ToF raster: footprint ``(i, j)`` is the label map's rows ``i Hw // h`` to
         ``(i + 1) Hw // h`` and likewise for the columns.
+    runs : tuple, optional
+        The runs of equal labels of ``labels`` (:func:`label_runs`' layout, as the upscaler's
+        raster statistics give them); found here when not given.
     """
     nb, n_nb = adjacency
     labels = np.ascontiguousarray(labels, np.int32)
@@ -242,7 +286,9 @@ def measured(z, mlab, labels, sample_shape, adjacency, sigma_rel, *, min_tol=0.0
     z = np.ascontiguousarray(z, np.float64)
     mlab = np.ascontiguousarray(mlab, np.float64)
     tol_rel = float(sigmas * sigma_rel)
-    return _measured(labels, ry, rx, z, mlab, np.ascontiguousarray(nb), np.ascontiguousarray(n_nb), tol_rel,
+    if runs is None:
+        runs = label_runs(labels)
+    return _measured(labels, runs, ry, rx, z, mlab, np.ascontiguousarray(nb), np.ascontiguousarray(n_nb), tol_rel,
                      float(min_tol), float(colour))
 
 

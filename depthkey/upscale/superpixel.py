@@ -2292,7 +2292,7 @@ def superpixel(
     if snap:
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
         sig = SNAP_SIGMAS_SMOOTH if surface == "graph" else SNAP_SIGMAS
-        held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL, sigmas=sig)
+        held = measured(z0, mlab, labels, (h, w), (nb, n_nb), sigma_rel, min_tol=_MIN_TOL, sigmas=sig, runs=runs)
         dz = snap_between(z0, mlab, (nb, n_nb), sigma_rel, held=held, min_tol=_MIN_TOL, sigmas=sig) - z0
         _move_surfaces(model, np.where(np.isfinite(dz), dz, 0.0))
     _paint(runs, ws, W, xw, yw, model, share, sxf, syf, out, conf, return_confidence)
