@@ -1,9 +1,9 @@
 """SLIC superpixels (Achanta et al. 2012): our own numba implementation.
 
-The image is converted once to CIE L*a*b* (float32) and split into three planes. Seeds start at the centres of a regular grid of interval
-``S = sqrt(N / K)`` and are moved to the lowest-gradient position of their 3x3
-neighbourhood. Each k-means iteration is one parallel pass over the grid-cell rows
-(dynamically scheduled, one cell row per chunk) that
+The image is converted once to CIE L*a*b* (float32) and split into three planes. Seeds
+start at the centres of a regular grid of interval ``S = sqrt(N / K)`` and are moved to the
+lowest-gradient position of their 3x3 neighbourhood. Each k-means iteration is one
+parallel pass over the grid-cell rows (dynamically scheduled, one cell row per chunk) that
 
 1. assigns every pixel to the nearest of the seeds of the 3x3 grid cells around its own
    cell with the distance of Eq. 5 (the per-pixel form of SLIC's 2S x 2S search window,
@@ -14,8 +14,8 @@ neighbourhood. Each k-means iteration is one parallel pass over the grid-cell ro
    width and the padding masked, so no scalar remainder loop runs);
 2. accumulates the new centres in the same pass (fused update): the runs of equal labels
    along the row just assigned are summed from the row's planes, still in cache, into a
-   small per-cell-row buffer, which is reduced in a fixed order, so the result does not depend on the
-   number of threads.
+   small per-cell-row buffer, which is reduced in a fixed order, so the result does not
+   depend on the number of threads.
 
 The colour part of the distance is evaluated expanded (``-2 p.c + |c|^2``, the pixel's
 own ``|p|^2`` dropped as it is common to all seeds), three multiply-adds per seed.
@@ -24,10 +24,10 @@ The iteration count is always ``max_num_iter`` (no early stop), as in scikit-ima
 connectivity step follows: one-pixel fragments are handed to the neighbouring cluster
 nearest in Eq. 5 distance during the last pass, then
 :func:`~depthkey.superpixels._common.connectivity_in_place` (the step of
-``enforce_connectivity``) splits every label into 4-connected
-components and merges those smaller than ``min_size_factor * N / K`` into the most
-similar neighbouring segment, rewriting only the runs whose label changes. The work
-arrays (the planes) are kept per thread between calls of the same image size.
+``enforce_connectivity``) splits every label into 4-connected components and merges those
+smaller than ``min_size_factor * N / K`` into the most similar neighbouring segment,
+rewriting only the runs whose label changes. The work arrays (the planes) are kept per
+thread between calls of the same image size.
 """
 
 from __future__ import annotations
