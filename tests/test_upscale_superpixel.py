@@ -724,6 +724,87 @@ def _coverage_scene(true_edge=13, painted_edge=10, coloured=True, F=1.0, B=2.0, 
     return truth, painted, reading, lab, labels
 
 
+def test_measured_matches_a_direct_reading_of_its_rule():
+    """:func:`measured` (which walks each footprint's labels a run at a time, from runs found
+    here or given by the upscaler) against the rule read directly: a footprint is pure when
+    its superpixels all have depths, within the noise tolerance of the nearest, and their mean
+    colours within ``colour`` per channel; its superpixels are measured, and so is a neighbour
+    at the depth and colour of a measured one. Random label maps whose runs cross the
+    footprints' edges, footprints of unequal widths."""
+    from depthkey.facets import noise_tolerance
+    from depthkey.upscale._snap import SNAP_COLOUR, SNAP_SIGMAS, label_runs, measured
+
+    rng = np.random.default_rng(5)
+    for H, W, h, w in ((24, 40, 4, 6), (30, 33, 5, 4), (16, 50, 2, 7)):
+        # blocky labels: 4 x 7 pixel tiles with random ids (equal neighbours merge into runs
+        # across the tiles), mostly one depth and one colour
+        tiles = rng.integers(0, 25, size=(-(-H // 4), -(-W // 7)))
+        labels = np.repeat(np.repeat(tiles, 4, 0), 7, 1)[:H, :W].astype(np.int32)
+        n = 25
+        z = np.where(rng.random(n) < 0.8, 2.0, 2.04) + 0.001 * rng.random(n)
+        z[rng.random(n) < 0.05] = np.nan
+        mlab = 50.0 + (rng.random((n, 1)) < 0.15) * 9.0 + rng.random((n, 3))
+        nb = np.full((n, 4), -1, np.int32)
+        n_nb = np.zeros(n, np.int32)
+        for i in range(n):
+            others = rng.choice([k for k in range(n) if k != i], 4, replace=False)
+            nb[i] = others
+            n_nb[i] = rng.integers(0, 5)
+        sig = 0.003
+        tol = SNAP_SIGMAS * sig
+        ry = (np.arange(h + 1) * H) // h
+        rx = (np.arange(w + 1) * W) // w
+        wide = np.zeros(n, bool)
+        for i in range(h):
+            for j in range(w):
+                ks = np.unique(labels[ry[i]:ry[i + 1], rx[j]:rx[j + 1]])
+                zs = z[ks]
+                if not np.isfinite(zs).all():
+                    continue
+                if zs.max() - zs.min() >= noise_tolerance(zs.min(), tol, 0.002):
+                    continue
+                if (np.ptp(mlab[ks], axis=0) >= SNAP_COLOUR).any():
+                    continue
+                wide[ks] = True
+        expected = wide.copy()
+        for i in range(n):
+            if wide[i] or not np.isfinite(z[i]):
+                continue
+            for k in nb[i, :n_nb[i]]:
+                if wide[k] and abs(z[k] - z[i]) < noise_tolerance(z[i], tol, 0.002) \
+                        and ((mlab[i] - mlab[k]) ** 2).sum() < SNAP_COLOUR**2:
+                    expected[i] = True
+        got = measured(z, mlab, labels, (h, w), (nb, n_nb), sig)
+        np.testing.assert_array_equal(got, expected)
+        assert 0 < expected.sum() < n and (expected & ~wide).any()  # not trivial, and the hop is used
+        np.testing.assert_array_equal(measured(z, mlab, labels, (h, w), (nb, n_nb), sig, runs=label_runs(labels)),
+                                      expected)
+
+
+def test_thin_label_shifts_average_over_the_tested_samples_only():
+    """Known answers of the thin correction's per-superpixel shift: the mean of its samples'
+    corrections over its pixels in tested samples (an untested sample's pixels do not count),
+    and whether it has any such pixel."""
+    from depthkey.upscale._thin import _label_shifts
+
+    labels = np.zeros((4, 8), np.int32)
+    labels[:, 4:] = 1
+    labels[:2, 3] = 1  # superpixel 1 reaches 2 pixels into sample 0
+    row0, col0 = np.array([0, 4]), np.array([0, 4, 8])
+    count = np.array([14, 18], np.int64)
+    s, known = _label_shifts(labels, row0, col0, np.array([[0.1, 0.0]]), np.array([[True, False]]), count)
+    np.testing.assert_allclose(s, [0.1, 0.1])  # 1: its 2 tested pixels, not its 16 untested ones
+    assert known.tolist() == [True, True]
+    s, known = _label_shifts(labels, row0, col0, np.array([[0.0, 0.3]]), np.array([[False, True]]), count)
+    np.testing.assert_allclose(s, [0.0, 0.3])
+    assert known.tolist() == [False, True]
+    s, known = _label_shifts(labels, row0, col0, np.array([[0.1, 0.3]]), np.array([[True, True]]), count)
+    np.testing.assert_allclose(s, [0.1, (2 * 0.1 + 16 * 0.3) / 18])
+    s, known = _label_shifts(labels, row0, col0, np.array([[0.0, 0.0]]), np.array([[True, False]]), count)
+    np.testing.assert_allclose(s, [0.0, 0.0])  # tested without a correction: known, no shift
+    assert known.tolist() == [True, True]
+
+
 def test_coverage_moves_a_misplaced_edge_to_the_share_the_reading_measured():
     from depthkey.upscale._coverage import coverage_consistent
 
