@@ -108,7 +108,7 @@ def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near
         i = fi[t]
         j = fj[t]
         m = depth[i, j]
-        P = near[i, j]  # the footprint's own (nearest) surface
+        F = near[i, j]  # the footprint's own surface: its nearest painted depth
         r0 = row0[i]
         r1 = row0[i + 1]
         c0 = col0[j]
@@ -125,17 +125,17 @@ def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near
         B = out[q0 // W, q0 % W]
         n_px = (r1 - r0) * (c1 - c0)
         # the share of the footprint on B at the ends of the reading's noise interval
-        lo_b = 1.0 - _alpha(m - margin, P, B)
-        hi_b = 1.0 - _alpha(min(m + margin, B), P, B)
+        lo_b = 1.0 - _alpha(m - margin, F, B)
+        hi_b = 1.0 - _alpha(min(m + margin, B), F, B)
         if not (lo_b > 0.0 and hi_b <= 1.0 + 1e-9):
             continue
         want_lo = lo_b * n_px
         want_hi = hi_b * n_px
         # the two sides' colours, from the pixels around the footprint
-        tol = 0.25 * (B - P)
-        mP = np.zeros(3)
+        tol = 0.25 * (B - F)
+        mF = np.zeros(3)
         mB = np.zeros(3)
-        cP = 0
+        cF = 0
         cB = 0
         for y in range(y0, y1):
             ly = yw[y]
@@ -144,34 +144,34 @@ def _decide(out, labels, with_lab, conf, with_conf, lab_img, xw, yw, depth, near
                     continue
                 z = out[y, x]
                 lx = xw[x]
-                if abs(z - P) <= tol:  # False for NaN
+                if abs(z - F) <= tol:  # False for NaN
                     for c in range(3):
-                        mP[c] += lab_img[ly, lx, c]
-                    cP += 1
+                        mF[c] += lab_img[ly, lx, c]
+                    cF += 1
                 elif z > limit:
                     for c in range(3):
                         mB[c] += lab_img[ly, lx, c]
                     cB += 1
-        if cP == 0 or cB == 0:
+        if cF == 0 or cB == 0:
             continue
         for c in range(3):
-            mP[c] /= cP
+            mF[c] /= cF
             mB[c] /= cB
         where = np.empty(n_px, np.int64)
         q = 0
         for y in range(r0, r1):
             ly = yw[y]
             for x in range(c0, c1):
-                if not (abs(out[y, x] - P) <= tol):
+                if not (abs(out[y, x] - F) <= tol):
                     continue
                 lx = xw[x]
-                dP = 0.0
+                dF = 0.0
                 dB = 0.0
                 for c in range(3):
                     v = lab_img[ly, lx, c]
-                    dP += (v - mP[c]) ** 2
+                    dF += (v - mF[c]) ** 2
                     dB += (v - mB[c]) ** 2
-                if dB < dP:  # nearer in colour to the surface behind
+                if dB < dF:  # nearer in colour to the surface behind
                     where[q] = y * W + x
                     q += 1
         # the colour picks the pixels, the reading must agree with their count
