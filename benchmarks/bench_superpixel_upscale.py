@@ -12,7 +12,8 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
       correction), ``default-snap`` (without the snap of in-between superpixels),
       ``default-coverage`` (without the footprints' coverage check), ``default-gaps`` (without
-      opening the gaps the footprints' readings ask for) and ``preview``
+      opening the gaps the footprints' readings ask for), ``default-colour`` (the graph's
+      smoothing without its colour term, ``graph_colour=False``) and ``preview``
       (``preview=True``); every superpixel row gets the ToF's confidence, as the
       pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
@@ -90,12 +91,13 @@ VARIANTS = {
     "default-snap": dict(snap=False),
     "default-coverage": dict(coverage=False),
     "default-gaps": dict(gaps=False),
+    "default-colour": dict(graph_colour=False),
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
 }
 #: The rows also evaluated on the re-simulated captures.
-SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps", "default+split",
-                 "preview")
+SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps",
+                 "default-colour", "default+split", "preview")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
 KEY_RANGE = dict(near=1.2, far=2.05)
@@ -628,15 +630,16 @@ def main(argv=None) -> int:
         "pixel of a GT depth edge whose depth lies between the two surfaces by more than 5 cm (`depthkey bench`'s "
         "measure); orphan % = those of them that no ground-truth depth within one ToF pixel matches (within 5 cm: "
         "depths that belong to nothing; the ground truth scores 0). `paper` = `**PAPER` (every switch off); `+x` = "
-        "the paper with one switch on; `default` = every extension on (`surface=\"graph\"`, native votes, "
-        "flying-sample rejection, neighbour support, superpixels without votes grown from their neighbours, the "
-        "pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`), "
+        "the paper with one switch on; `default` = every extension on (`surface=\"graph\"` with its colour term, "
+        "native votes, flying-sample rejection, neighbour support, superpixels without votes grown from their "
+        "neighbours, the pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`), "
         "in-between superpixels snapped to the side their colour matches (`snap=True`), the pixels of mixed "
         "footprints moved to the side the flying sample's reading asks for (`coverage=True`), the gaps under a ToF "
         "pixel opened where the sample reads farther than painted and the colour says which pixels (`gaps=True`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
         "more, so not at this count), `default+split` adds the split, `default-thin` leaves out the thin-structure "
-        "correction, `default-snap` the snap, `default-coverage` the coverage check and `default-gaps` the gaps. "
+        "correction, `default-snap` the snap, `default-coverage` the coverage check, `default-gaps` the gaps and `default-colour` the "
+        "colour term of the graph's smoothing. "
         "Every superpixel row but "
         "`paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "
@@ -656,7 +659,9 @@ def main(argv=None) -> int:
         cm = [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons]
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
-               "scenes above, so these rows are the check on independent noise:", "",
+               "scenes above, so these rows are the check on independent noise for them; the graph's colour term "
+               "(`colour_sigma=8`) and the 4 SLIC iterations were chosen looking at these rows too (a setting had to "
+               "help or be neutral on all three sets), so for those two they are a second set, not an unseen one:", "",
                quality_table(rows_seeds, seed_names, cm, SEED_VARIANTS), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",

@@ -99,3 +99,41 @@ def test_result_does_not_depend_on_label_order():
     got = graph_surfaces(depth[inv], cx[inv], cy[inv], cnt[inv], label_neighbours(relabelled), 0.02, iterations=2)
     for a, b in zip(ref, got):
         np.testing.assert_allclose(b[perm], a, rtol=0, atol=1e-12)
+
+
+def test_colour_weights_hand_computed():
+    # two superpixels side by side, 1 cm apart (within the 2 cm tolerance), 8 L*a*b* units apart
+    # in colour: one Jacobi step gives each (z_own + w z_other) / (1 + w), w = exp(-8^2 / (2 8^2))
+    labels = _grid_labels(1, 2, 4)
+    cx, cy, cnt = _centres(labels)
+    depth = np.array([2.0, 2.01])
+    colour = np.array([[50.0, 0.0, 0.0], [50.0, 8.0, 0.0]])
+    z, *_ = graph_surfaces(depth, cx, cy, cnt, label_neighbours(labels), 0.02, iterations=1, planes=False,
+                           colour=colour, colour_sigma=8.0)
+    w = np.exp(-0.5)
+    np.testing.assert_allclose(z, [(2.0 + w * 2.01) / (1 + w), (2.01 + w * 2.0) / (1 + w)], rtol=0, atol=1e-12)
+    plain, *_ = graph_surfaces(depth, cx, cy, cnt, label_neighbours(labels), 0.02, iterations=1, planes=False)
+    np.testing.assert_allclose(plain, [2.005, 2.005], rtol=0, atol=1e-12)
+
+
+def test_a_hole_of_its_own_colour_is_not_smoothed_into_its_surround():
+    # a flat board at 2.0 m with a 2 x 2-superpixel hole 2 cm behind it, within the 3 cm
+    # tolerance: without colour the diffusion pulls the hole towards the board; with the hole's
+    # own colour (40 units away) it stays; in one colour the colour term changes nothing
+    labels = _grid_labels(6, 6, 8)
+    cx, cy, cnt = _centres(labels)
+    hole = (cx > 16) & (cx < 32) & (cy > 16) & (cy < 32)
+    depth = np.where(hole, 2.02, 2.0)
+    nbs = label_neighbours(labels)
+    colour = np.zeros((36, 3))
+    colour[:, 0] = 50.0
+    colour[hole, 0] = 90.0
+    plain = graph_surfaces(depth, cx, cy, cnt, nbs, 0.03, iterations=2)
+    assert (np.abs(plain[0][hole] - 2.02) > 0.004).all()  # pulled by at least 4 mm
+    z, gx, gy, _, _ = graph_surfaces(depth, cx, cy, cnt, nbs, 0.03, iterations=2, colour=colour)
+    out = _render(labels, z, gx, gy, cx, cy)
+    np.testing.assert_allclose(out[np.kron(hole.reshape(6, 6), np.ones((8, 8), bool))], 2.02, atol=1e-5)
+    np.testing.assert_allclose(out[~np.kron(hole.reshape(6, 6), np.ones((8, 8), bool))], 2.0, atol=1e-5)
+    same = graph_surfaces(depth, cx, cy, cnt, nbs, 0.03, iterations=2, colour=np.full((36, 3), 50.0))
+    for a, b in zip(plain, same):
+        np.testing.assert_array_equal(a, b)

@@ -450,7 +450,8 @@ def test_non_finite_rgb_is_one_clear_error_on_every_path(kwargs, crop):
 def test_sigma_rel_sets_the_tolerances():
     """The tolerances follow the noise they are given: by default the frame's own (estimated), so a
     4 cm step under 1 mm of noise stays two surfaces; told the noise is 5 % (a 25 cm tolerance at
-    2 m), the graph takes both sides for one surface and smooths across the step."""
+    2 m), the graph takes both sides for one surface and smooths across the step -- unless the
+    colour term holds the two sides apart (their colours differ by about 90 L*a*b* units)."""
     from depthkey.facets import estimate_noise
 
     H, W = 108, 192
@@ -463,11 +464,16 @@ def test_sigma_rel_sets_the_tolerances():
     own = upscale(rgb, z, method="superpixel", n_segments=144)
     np.testing.assert_array_equal(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=estimate_noise(z)), own)
     assert not ((own > 2.008) & (own < 2.032)).any()
-    loose = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05)
+    loose = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05, graph_colour=False)
     assert ((loose > 2.008) & (loose < 2.032)).sum() > 1000
+    coloured = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05)
+    assert not ((coloured > 2.008) & (coloured < 2.032)).any()
     for bad in (0, -0.01, "x"):
         with pytest.raises(ParameterError, match="sigma_rel"):
             upscale(rgb, z, method="superpixel", sigma_rel=bad)
+    for bad in (1, "yes"):
+        with pytest.raises(ParameterError, match="graph_colour"):
+            upscale(rgb, z, method="superpixel", graph_colour=bad)
 
 
 def _strands(n=16, seed=0, strand_z=2.0, far=3.0):
@@ -691,8 +697,10 @@ def test_gaps_between_sticks_snap_to_the_backdrop():
     assert between(off)[gaps].mean() > 0.85 and between(on)[gaps].mean() < 0.6
     assert between(on).mean() < between(off).mean() - 0.02
     rgb, tof, _ = _offset_step(noise=0.01)
-    on, off = upscale(rgb, tof, method="superpixel"), upscale(rgb, tof, method="superpixel", snap=False)
-    # at the step the snap only moves what lay between (a superpixel at 2.88 m) onto a surface
+    # at the step the snap only moves what lay between (a superpixel at 2.88 m) onto a surface;
+    # 5 SLIC iterations make that superpixel (at the default 4 no superpixel lies between there)
+    on = upscale(rgb, tof, method="superpixel", iterations=5)
+    off = upscale(rgb, tof, method="superpixel", snap=False, iterations=5)
     changed = on != off
     assert changed.mean() < 0.01 and not _in_between(on, 0.05)[changed].any()
     assert _in_between(on, 0.05).sum() < _in_between(off, 0.05).sum()

@@ -9,8 +9,13 @@ iterations (a range-limited diffusion on the graph, weighted by pixel counts), a
 is fitted per superpixel to its own and its same-surface neighbours' smoothed depths at their
 centroids (weighted least squares), so that slanted and curved surfaces become continuous
 planes while depth edges, where no neighbour is within the tolerance, stay hard and keep the
-constant. Every value is a convex combination or a short plane extrapolation of depths that
-were measured on the surface: nothing is invented between two surfaces.
+constant. Optionally each neighbour's weight is also scaled by its colour similarity
+(``exp(-dLab^2 / (2 sigma^2))`` of the superpixels' mean CIE L*a*b*): a surface only a few
+noise stds behind another (a small hole, a recess) is within the tolerance of it, but it
+usually has a colour of its own, and without the colour term the diffusion would average it
+into the surface around it. Every value is a convex combination or a short plane
+extrapolation of depths that were measured on the surface: nothing is invented between two
+surfaces.
 """
 
 from __future__ import annotations
@@ -22,7 +27,23 @@ __all__ = ["graph_surfaces"]
 
 
 @njit(cache=True, parallel=True)
-def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no cover - numba
+def _colour_weights(nb, n_nb, lab, inv2s2):  # pragma: no cover - numba
+    """The colour similarity of every superpixel and each of its neighbours (1 with inv2s2 = 0)."""
+    n = nb.shape[0]
+    ew = np.ones(nb.shape)
+    if inv2s2 > 0.0:
+        for i in prange(n):
+            for t in range(n_nb[i]):
+                j = nb[i, t]
+                d0 = lab[i, 0] - lab[j, 0]
+                d1 = lab[i, 1] - lab[j, 1]
+                d2 = lab[i, 2] - lab[j, 2]
+                ew[i, t] = np.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv2s2)
+    return ew
+
+
+@njit(cache=True, parallel=True)
+def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew):  # pragma: no cover - numba
     n = z0.size
     z = z0.copy()
     nxt = z0.copy()
@@ -38,8 +59,8 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
                 j = nb[i, t]
                 zj = z[j]
                 if np.isfinite(zj) and abs(zj - zi) < tol[i]:
-                    num += w0[j] * zj
-                    den += w0[j]
+                    num += w0[j] * ew[i, t] * zj
+                    den += w0[j] * ew[i, t]
             nxt[i] = num / den
         z, nxt = nxt, z
     gx = np.zeros(n)
@@ -68,7 +89,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
                 zj = z[j]
                 if not (np.isfinite(zj) and abs(zj - zi) < tol[i]):
                     continue
-                w = w0[j]
+                w = w0[j] * ew[i, t]
                 dx = cx[j] - cx[i]
                 dy = cy[j] - cy[i]
                 dz = zj - zi
@@ -100,7 +121,8 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes):  # pragma: no 
     return z, gx, gy, zlo, zhi
 
 
-def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3, planes: bool = True):
+def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3, planes: bool = True,
+                   colour=None, colour_sigma: float = 8.0):
     """Smooth per-superpixel depths over the adjacency graph and fit a plane per superpixel.
 
     Parameters
@@ -120,6 +142,11 @@ def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3
         Diffusion steps (0 = none; Jacobi steps, so the result does not depend on label order).
     planes : bool
         Fit the planes; otherwise the slopes are 0 (smoothed constants).
+    colour : (n, 3) float, optional
+        Mean CIE L*a*b* per superpixel: each neighbour's weight is scaled by
+        ``exp(-dLab^2 / (2 colour_sigma^2))``. None = depth and pixel counts only.
+    colour_sigma : float
+        See ``colour`` (L*a*b* units).
 
     Returns
     -------
@@ -133,6 +160,12 @@ def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3
     n = z.size
     tol = np.ascontiguousarray(np.broadcast_to(np.asarray(tol, np.float64), (n,)))
     nb, n_nb = neighbours
+    nb = np.ascontiguousarray(nb)
+    n_nb = np.ascontiguousarray(n_nb)
+    if colour is None:
+        lab, inv2s2 = np.zeros((1, 3)), 0.0
+    else:
+        lab, inv2s2 = np.ascontiguousarray(colour, np.float64), 1.0 / (2.0 * float(colour_sigma) ** 2)
+    ew = _colour_weights(nb, n_nb, lab, inv2s2)
     return _surfaces(z, np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
-                     np.ascontiguousarray(count, np.float64), np.ascontiguousarray(nb), np.ascontiguousarray(n_nb),
-                     tol, int(iterations), bool(planes))
+                     np.ascontiguousarray(count, np.float64), nb, n_nb, tol, int(iterations), bool(planes), ew)

@@ -40,9 +40,13 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     The superpixels' modes smoothed over the superpixel adjacency graph
     (:mod:`depthkey.upscale._graph`): each mode is averaged with the modes of the adjacent
     superpixels within ``graph_tolerance`` noise stds of it -- the same surface; across a depth
-    edge no neighbour is that close -- for ``graph_iterations`` Jacobi steps, then a plane per
-    superpixel is fitted (weighted least squares) to its own and its same-surface neighbours'
-    depths at their centroids, clamped to their range. Slanted and curved surfaces become
+    edge no neighbour is that close -- weighted by their pixel counts and (``graph_colour``) by
+    their colour similarity ``exp(-dLab^2 / (2 colour_sigma^2))``, for ``graph_iterations``
+    Jacobi steps, then a plane per superpixel is fitted (weighted least squares, the same
+    weights) to its own and its same-surface neighbours' depths at their centroids, clamped to
+    their range. The colour term keeps a surface only a few noise stds behind another (a hole
+    of a ToF pixel or two, a recess) from being averaged into it when its colour differs.
+    Slanted and curved surfaces become
     continuous planes averaged over several superpixels' votes (less noise than one
     superpixel's plane), edges keep the modes (no plane tilted across a jump). Where a surface
     rises by more than the tolerance from one superpixel to the next (steep, noise-free slopes)
@@ -221,12 +225,13 @@ AMBIGUOUS = ("auto", "grow", "split", "off")
 #: 160x90, and is neutral or harmful from about 4 ToF pixels down).
 SPLIT_FOOTPRINTS = 4.0
 
-#: The plain method of Hach et al. 2016 (every extension off).
 #: Segmentation iterations of the full setting per engine (engine default where absent): SLIC
-#: has converged for this purpose after 5 k-means passes (the benchmark's NADEC, smooth RMSE
-#: and flying pixels at 5 and 10 iterations agree within their noise), at half the time.
-ITERATIONS = {"slic": 5}
+#: has converged for this purpose after 4 k-means passes (the benchmark's NADEC, smooth RMSE
+#: and flying pixels at 3 to 6 iterations agree within their noise, over the primary scenes,
+#: the provided noisy inputs and two re-simulated captures), at 40 % of the default's 10.
+ITERATIONS = {"slic": 4}
 
+#: The plain method of Hach et al. 2016 (every extension off).
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
              thin=False, snap=False, coverage=False, gaps=False)
 
@@ -1364,17 +1369,19 @@ def _move_surfaces(model, dz):
             model[moved, k] += dz[moved]
 
 
-def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations):
+def _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma, iterations, colour, colour_sigma):
     """``surface="graph"``: the superpixels' surfaces smoothed over the adjacency graph and a
     plane per superpixel through the centre depths of its same-surface neighbours
     (:func:`depthkey.upscale._graph.graph_surfaces`: neighbours within the tolerance of the
-    superpixel's depth at its centroid). Returns the new model."""
+    superpixel's depth at its centroid, weighted by their colour similarity when ``colour``, the
+    mean L*a*b*, is given). Returns the new model."""
     from ._graph import graph_surfaces
 
     cx, cy, z0 = _centre_depth(model, cen, count, ws, W, H, w, h)
     tol = np.maximum(k_sigma * np.abs(z0), _MIN_TOL)
     z, gx, gy, zlo, zhi = graph_surfaces(z0, cx, cy, count.astype(np.float64), (nb, n_nb), tol,
-                                         iterations=iterations, planes=True)
+                                         iterations=iterations, planes=True, colour=colour,
+                                         colour_sigma=colour_sigma)
     return np.where(np.isfinite(z)[:, None], np.stack((z, gx, gy, cx, cy, zlo, zhi), axis=1), model)
 
 
@@ -1959,6 +1966,7 @@ def superpixel(
     spatial: float = 5.0,
     graph_tolerance: float = 2.0,
     graph_iterations: int = 2,
+    graph_colour: bool = True,
     refine_edges: int | None = None,
     thin: bool | None = None,
     snap: bool = True,
@@ -2040,7 +2048,8 @@ def superpixel(
         A second mode holding at least this share of the votes makes a superpixel bimodal.
         Default 0.3.
     colour_sigma : float
-        Width of the colour similarity of ``neighbours``, L*a*b* units. Default 8.
+        Width of the colour similarity of ``neighbours`` and of ``graph_colour``, L*a*b* units.
+        Default 8.
     spatial : float
         Weight of position against colour in the split of bimodal superpixels, L*a*b* units
         per grid interval ``S = sqrt(H W / n)``. Default 5.
@@ -2049,6 +2058,10 @@ def superpixel(
         2 mm) are on the same surface. Default 2.
     graph_iterations : int
         ``surface="graph"``: smoothing steps of the modes before the planes (0-100). Default 2.
+    graph_colour : bool
+        ``surface="graph"``: weigh each same-surface neighbour by its colour similarity too
+        (``exp(-dLab^2 / (2 colour_sigma^2))``), so that a surface a few noise stds behind
+        another, in a colour of its own, is not smoothed into it. Default True.
     refine_edges : int, optional
         Passes of the pixel-level edge refinement (module notes), 0 = off, at most 8. Default
         2, and 0 with ``preview`` or ``scale > 1`` (it needs ``scale=1``).
@@ -2081,7 +2094,7 @@ def superpixel(
         engines always return connected superpixels.
     iterations : int, optional
         Iterations of the segmentation (SLIC ``max_num_iter``, CRS / SEEDS ``iterations``);
-        default :data:`ITERATIONS` (SLIC: 5), else the engine's (1 with ``preview``).
+        default :data:`ITERATIONS` (SLIC: 4), else the engine's (1 with ``preview``).
     return_labels : bool
         Also return the superpixel labels.
     return_confidence : bool
@@ -2155,6 +2168,7 @@ def superpixel(
     snap = _bool("snap", snap)
     coverage = _bool("coverage", coverage)
     gaps = _bool("gaps", gaps)
+    graph_colour = _bool("graph_colour", graph_colour)
     if thin and scale > 1:
         raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
@@ -2197,7 +2211,8 @@ def superpixel(
     n = int(labels.max()) + 1
     if ambiguous == "auto":
         ambiguous = "split" if h * w >= SPLIT_FOOTPRINTS * n else "grow"
-    need_colour = neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap or coverage or gaps
+    need_colour = (neighbours > 0 or ambiguous != "off" or refine_edges > 0 or thin or snap or coverage or gaps
+                   or (surface == "graph" and graph_colour))
     need_adj = need_colour or surface == "graph"
     if need_colour and lab_img is None:
         _, lab_img = fast_lab(rgb)
@@ -2288,7 +2303,7 @@ def superpixel(
         share[reached] = 0.0
     if surface == "graph":
         model = _graph_model(model, cen, count, nb, n_nb, ws, W, H, w, h, k_sigma * graph_tolerance / tolerance,
-                             graph_iterations)
+                             graph_iterations, mlab if graph_colour else None, colour_sigma)
     if snap:
         z0 = _centre_depth(model, cen, count, ws, W, H, w, h)[2]
         sig = SNAP_SIGMAS_SMOOTH if surface == "graph" else SNAP_SIGMAS
