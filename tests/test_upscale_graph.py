@@ -137,3 +137,18 @@ def test_a_hole_of_its_own_colour_is_not_smoothed_into_its_surround():
     same = graph_surfaces(depth, cx, cy, cnt, nbs, 0.03, iterations=2, colour=np.full((36, 3), 50.0))
     for a, b in zip(plain, same):
         np.testing.assert_array_equal(a, b)
+
+
+def test_colour_weight_grows_with_the_depth_difference():
+    # neighbours 5 mm apart under a 2 cm tolerance: a quarter of it, half of the ramp (half the
+    # tolerance), so the colour weight w counts half: 1 - 0.5 (1 - w); with colour_ramp=0 in full
+    labels = _grid_labels(1, 2, 4)
+    cx, cy, cnt = _centres(labels)
+    depth = np.array([2.0, 2.005])
+    colour = np.array([[50.0, 0.0, 0.0], [50.0, 8.0, 0.0]])
+    nbs = label_neighbours(labels)
+    w = np.exp(-0.5)
+    for ramp, c in ((0.5, 1 - 0.5 * (1 - w)), (0.0, w)):
+        z, *_ = graph_surfaces(depth, cx, cy, cnt, nbs, 0.02, iterations=1, planes=False, colour=colour,
+                               colour_ramp=ramp)
+        np.testing.assert_allclose(z, [(2.0 + c * 2.005) / (1 + c), (2.005 + c * 2.0) / (1 + c)], rtol=0, atol=1e-12)

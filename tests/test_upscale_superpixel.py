@@ -449,9 +449,11 @@ def test_non_finite_rgb_is_one_clear_error_on_every_path(kwargs, crop):
 
 def test_sigma_rel_sets_the_tolerances():
     """The tolerances follow the noise they are given: by default the frame's own (estimated), so a
-    4 cm step under 1 mm of noise stays two surfaces; told the noise is 5 % (a 25 cm tolerance at
-    2 m), the graph takes both sides for one surface and smooths across the step -- unless the
-    colour term holds the two sides apart (their colours differ by about 90 L*a*b* units)."""
+    4 cm step under 1 mm of noise stays two surfaces; told the noise is 5 % (a 20 cm graph
+    tolerance at 2 m), the graph takes both sides for one surface and smooths across the step,
+    colour or not (the step is under half the tolerance: noise, whatever the colour says); told
+    1 % (the step right at the 4 cm tolerance), only the colour term (the two sides' colours
+    differ by about 90 L*a*b* units) holds them apart."""
     from depthkey.facets import estimate_noise
 
     H, W = 108, 192
@@ -464,10 +466,13 @@ def test_sigma_rel_sets_the_tolerances():
     own = upscale(rgb, z, method="superpixel", n_segments=144)
     np.testing.assert_array_equal(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=estimate_noise(z)), own)
     assert not ((own > 2.008) & (own < 2.032)).any()
-    loose = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05, graph_colour=False)
-    assert ((loose > 2.008) & (loose < 2.032)).sum() > 1000
-    coloured = upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05)
-    assert not ((coloured > 2.008) & (coloured < 2.032)).any()
+    def between(d):
+        return ((d > 2.008) & (d < 2.032)).sum()
+
+    for colour in (False, True):
+        assert between(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.05, graph_colour=colour)) > 1000
+    assert between(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.01, graph_colour=False)) > 1000
+    assert between(upscale(rgb, z, method="superpixel", n_segments=144, sigma_rel=0.01)) == 0
     for bad in (0, -0.01, "x"):
         with pytest.raises(ParameterError, match="sigma_rel"):
             upscale(rgb, z, method="superpixel", sigma_rel=bad)

@@ -13,7 +13,9 @@ constant. Optionally each neighbour's weight is also scaled by its colour simila
 (``exp(-dLab^2 / (2 sigma^2))`` of the superpixels' mean CIE L*a*b*): a surface only a few
 noise stds behind another (a small hole, a recess) is within the tolerance of it, but it
 usually has a colour of its own, and without the colour term the diffusion would average it
-into the surface around it. Every value is a convex combination or a short plane
+into the surface around it. The colour term grows with the depth difference, in full from half
+the tolerance on: neighbours that agree closely are one surface whatever their colour (the
+texture of a painted wall), so the noise there is averaged as before. Every value is a convex combination or a short plane
 extrapolation of depths that were measured on the surface: nothing is invented between two
 surfaces.
 """
@@ -42,8 +44,16 @@ def _colour_weights(nb, n_nb, lab, inv2s2):  # pragma: no cover - numba
     return ew
 
 
+@njit(cache=True, inline="always")
+def _weight(dz, tol, c, ramp):
+    """The colour weight ``c`` of a neighbour ``dz`` away: in full from ``ramp * tol`` on, falling
+    linearly to 1 (no colour term) at ``dz = 0``."""
+    f = dz / (ramp * tol) if ramp > 0.0 else 1.0
+    return c if f >= 1.0 else 1.0 - f * (1.0 - c)
+
+
 @njit(cache=True, parallel=True)
-def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew):  # pragma: no cover - numba
+def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew, ramp):  # pragma: no cover - numba
     n = z0.size
     z = z0.copy()
     nxt = z0.copy()
@@ -59,8 +69,9 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew):  # pragma:
                 j = nb[i, t]
                 zj = z[j]
                 if np.isfinite(zj) and abs(zj - zi) < tol[i]:
-                    num += w0[j] * ew[i, t] * zj
-                    den += w0[j] * ew[i, t]
+                    c = w0[j] * _weight(abs(zj - zi), tol[i], ew[i, t], ramp)
+                    num += c * zj
+                    den += c
             nxt[i] = num / den
         z, nxt = nxt, z
     gx = np.zeros(n)
@@ -89,7 +100,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew):  # pragma:
                 zj = z[j]
                 if not (np.isfinite(zj) and abs(zj - zi) < tol[i]):
                     continue
-                w = w0[j] * ew[i, t]
+                w = w0[j] * _weight(abs(zj - zi), tol[i], ew[i, t], ramp)
                 dx = cx[j] - cx[i]
                 dy = cy[j] - cy[i]
                 dz = zj - zi
@@ -122,7 +133,7 @@ def _surfaces(z0, cx, cy, w0, nb, n_nb, tol, iterations, planes, ew):  # pragma:
 
 
 def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3, planes: bool = True,
-                   colour=None, colour_sigma: float = 8.0):
+                   colour=None, colour_sigma: float = 8.0, colour_ramp: float = 0.5):
     """Smooth per-superpixel depths over the adjacency graph and fit a plane per superpixel.
 
     Parameters
@@ -147,6 +158,10 @@ def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3
         ``exp(-dLab^2 / (2 colour_sigma^2))``. None = depth and pixel counts only.
     colour_sigma : float
         See ``colour`` (L*a*b* units).
+    colour_ramp : float
+        The colour weight applies in full to neighbours at least ``colour_ramp * tol`` away in
+        depth, and linearly less nearer (not at all at the same depth); 0 = in full at any
+        depth difference.
 
     Returns
     -------
@@ -168,4 +183,5 @@ def graph_surfaces(depth, cx, cy, count, neighbours, tol, *, iterations: int = 3
         lab, inv2s2 = np.ascontiguousarray(colour, np.float64), 1.0 / (2.0 * float(colour_sigma) ** 2)
     ew = _colour_weights(nb, n_nb, lab, inv2s2)
     return _surfaces(z, np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
-                     np.ascontiguousarray(count, np.float64), nb, n_nb, tol, int(iterations), bool(planes), ew)
+                     np.ascontiguousarray(count, np.float64), nb, n_nb, tol, int(iterations), bool(planes), ew,
+                     float(colour_ramp))

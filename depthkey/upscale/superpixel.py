@@ -45,7 +45,9 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     Jacobi steps, then a plane per superpixel is fitted (weighted least squares, the same
     weights) to its own and its same-surface neighbours' depths at their centroids, clamped to
     their range. The colour term keeps a surface only a few noise stds behind another (a hole
-    of a ToF pixel or two, a recess) from being averaged into it when its colour differs.
+    of a ToF pixel or two, a recess) from being averaged into it when its colour differs; it
+    grows with the depth difference and applies in full from half the tolerance on, so that
+    neighbours agreeing more closely than that are averaged whatever their colour (texture).
     Slanted and curved surfaces become
     continuous planes averaged over several superpixels' votes (less noise than one
     superpixel's plane), edges keep the modes (no plane tilted across a jump). Where a surface
@@ -2060,8 +2062,9 @@ def superpixel(
         ``surface="graph"``: smoothing steps of the modes before the planes (0-100). Default 2.
     graph_colour : bool
         ``surface="graph"``: weigh each same-surface neighbour by its colour similarity too
-        (``exp(-dLab^2 / (2 colour_sigma^2))``), so that a surface a few noise stds behind
-        another, in a colour of its own, is not smoothed into it. Default True.
+        (``exp(-dLab^2 / (2 colour_sigma^2))``, in full from half ``graph_tolerance`` of depth
+        difference on, less nearer), so that a surface a few noise stds behind another, in a
+        colour of its own, is not smoothed into it. Default True.
     refine_edges : int, optional
         Passes of the pixel-level edge refinement (module notes), 0 = off, at most 8. Default
         2, and 0 with ``preview`` or ``scale > 1`` (it needs ``scale=1``).
