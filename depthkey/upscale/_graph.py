@@ -15,9 +15,9 @@ noise stds behind another (a small hole, a recess) is within the tolerance of it
 usually has a colour of its own, and without the colour term the diffusion would average it
 into the surface around it. The colour term grows with the depth difference, in full from half
 the tolerance on: neighbours that agree closely are one surface whatever their colour (the
-texture of a painted wall), so the noise there is averaged as before. Every value is a convex combination or a short plane
-extrapolation of depths that were measured on the surface: nothing is invented between two
-surfaces.
+texture of a painted wall), so the noise there is averaged as before. Every value is a convex
+combination or a short plane extrapolation of depths that were measured on the surface:
+nothing is invented between two surfaces.
 """
 
 from __future__ import annotations

@@ -48,11 +48,11 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     of a ToF pixel or two, a recess) from being averaged into it when its colour differs; it
     grows with the depth difference and applies in full from half the tolerance on, so that
     neighbours agreeing more closely than that are averaged whatever their colour (texture).
-    Slanted and curved surfaces become
-    continuous planes averaged over several superpixels' votes (less noise than one
-    superpixel's plane), edges keep the modes (no plane tilted across a jump). Where a surface
-    rises by more than the tolerance from one superpixel to the next (steep, noise-free slopes)
-    the neighbours do not join and the modes stay: use ``surface="plane"`` there.
+    Slanted and curved surfaces become continuous planes averaged over several superpixels'
+    votes (less noise than one superpixel's plane), edges keep the modes (no plane tilted
+    across a jump). Where a surface rises by more than the tolerance from one superpixel to the
+    next (steep, noise-free slopes) the neighbours do not join and the modes stay: use
+    ``surface="plane"`` there.
 ``surface="plane"``
     A robust plane per superpixel instead of a constant: iteratively reweighted least squares
     (Tukey's biweight, cut-off ``tukey`` tolerances) on the votes near the mode; the support
@@ -228,9 +228,11 @@ AMBIGUOUS = ("auto", "grow", "split", "off")
 SPLIT_FOOTPRINTS = 4.0
 
 #: Segmentation iterations of the full setting per engine (engine default where absent): SLIC
-#: has converged for this purpose after 4 k-means passes (the benchmark's NADEC, smooth RMSE
-#: and flying pixels at 3 to 6 iterations agree within their noise, over the primary scenes,
-#: the provided noisy inputs and two re-simulated captures), at 40 % of the default's 10.
+#: has converged for this purpose after 4 k-means passes, 4 of the 10 that scikit-image's SLIC
+#: runs by default (the benchmark's NADEC, smooth RMSE and flying pixels at 3 to 6 iterations
+#: agree within their noise, over the primary scenes, the provided noisy inputs and two
+#: re-simulated captures; the key's frame-to-frame chatter on the static sample plate is a
+#: little higher at 4 than at 5: 0.072 vs 0.060 % of the frame).
 ITERATIONS = {"slic": 4}
 
 #: The plain method of Hach et al. 2016 (every extension off).
