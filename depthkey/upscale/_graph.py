@@ -25,6 +25,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ._snap import lab_dist2
+
 __all__ = ["graph_surfaces"]
 
 
@@ -36,11 +38,7 @@ def _colour_weights(nb, n_nb, lab, inv2s2):  # pragma: no cover - numba
     if inv2s2 > 0.0:
         for i in prange(n):
             for t in range(n_nb[i]):
-                j = nb[i, t]
-                d0 = lab[i, 0] - lab[j, 0]
-                d1 = lab[i, 1] - lab[j, 1]
-                d2 = lab[i, 2] - lab[j, 2]
-                ew[i, t] = np.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv2s2)
+                ew[i, t] = np.exp(-lab_dist2(lab, i, nb[i, t]) * inv2s2)
     return ew
 
 
