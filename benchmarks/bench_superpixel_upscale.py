@@ -6,15 +6,17 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     * ``paper``: the plain method of Hach et al. 2016 (``**PAPER``: every extension off);
     * each extension switched on alone on top of the paper (``+native``, ``+nearest``,
       ``+reject``, ``+neighbours``, ``+plane``, ``+graph``, ``+split``, ``+edges``, ``+thin``,
-      ``+snap``, ``+coverage``, ``+gaps``);
+      ``+snap``, ``+coverage``, ``+gaps``, ``+alpha``);
     * ``default`` (the recommended setting: every extension on; ``ambiguous="auto"`` does not
       split bimodal superpixels at the default count), ``default+split`` (the default with
       ``ambiguous="split"``), ``default-thin`` (the default without the thin-structure
       correction), ``default-snap`` (without the snap of in-between superpixels),
       ``default-coverage`` (without the footprints' coverage check), ``default-gaps`` (without
       opening the gaps the footprints' readings ask for), ``default-colour`` (the graph's
-      smoothing without its colour term, ``graph_colour=False``) and ``preview``
-      (``preview=True``); every superpixel row gets the ToF's confidence, as the
+      smoothing without its colour term, ``graph_colour=False``), ``default-alpha`` (without
+      the edge alpha, ``edge_alpha=None``), ``preview`` (``preview=True``) and
+      ``preview+coverage`` (the preview with the coverage check it leaves out); every
+      superpixel row gets the ToF's confidence, as the
       pipeline gives it a plate's;
     * the *superpixel oracle*: the default segmentation with the ground-truth median per
       superpixel (the NADEC no per-superpixel estimator on that segmentation can beat);
@@ -86,18 +88,21 @@ VARIANTS = {
     "+snap": dict(PAPER, snap=True),
     "+coverage": dict(PAPER, coverage=True),
     "+gaps": dict(PAPER, gaps=True),
+    "+alpha": dict(PAPER, edge_alpha=0.5),
     "default": {},
     "default-thin": dict(thin=False),
     "default-snap": dict(snap=False),
     "default-coverage": dict(coverage=False),
     "default-gaps": dict(gaps=False),
     "default-colour": dict(graph_colour=False),
+    "default-alpha": dict(edge_alpha=None),
     "default+split": dict(ambiguous="split"),
     "preview": dict(preview=True),
+    "preview+coverage": dict(preview=True, coverage=True),
 }
 #: The rows also evaluated on the re-simulated captures.
 SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps",
-                 "default-colour", "default+split", "preview")
+                 "default-colour", "default-alpha", "default+split", "preview", "preview+coverage")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
 KEY_RANGE = dict(near=1.2, far=2.05)
@@ -635,11 +640,13 @@ def main(argv=None) -> int:
         "neighbours, the pixel-level edge refinement (`refine_edges=2`), the surfaces behind thin structures de-biased (`thin=True`), "
         "in-between superpixels snapped to the side their colour matches (`snap=True`), the pixels of mixed "
         "footprints moved to the side the flying sample's reading asks for (`coverage=True`), the gaps under a ToF "
-        "pixel opened where the sample reads farther than painted and the colour says which pixels (`gaps=True`); "
+        "pixel opened where the sample reads farther than painted and the colour says which pixels (`gaps=True`), "
+        "the near side's edge pixels of mostly the far side's colour given back to the far surface (`edge_alpha=0.5`); "
         f"`ambiguous=\"auto\"` splits bimodal superpixels only when they cover {SPLIT_FOOTPRINTS:g} ToF pixels or "
         "more, so not at this count), `default+split` adds the split, `default-thin` leaves out the thin-structure "
-        "correction, `default-snap` the snap, `default-coverage` the coverage check, `default-gaps` the gaps and `default-colour` the "
-        "colour term of the graph's smoothing. "
+        "correction, `default-snap` the snap, `default-coverage` the coverage check, `default-gaps` the gaps, `default-colour` the "
+        "colour term of the graph's smoothing and `default-alpha` the edge alpha; `preview+coverage` is the preview with "
+        "the coverage check, which it leaves out. "
         "Every superpixel row but "
         "`paper` gets the "
         "ToF's confidence (the sample plate's channel, the simulator's for Middlebury), as `depthkey process` gives it "

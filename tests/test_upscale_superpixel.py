@@ -512,8 +512,9 @@ def test_thin_structures_no_longer_pull_the_surface_behind_them():
     left = np.zeros_like(s)
     left[:, :240] = True
     bg = ~s & left
-    off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, thin=False)
-    on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence)  # the default
+    # the edge alpha off in both: it re-decides edge pixels of whichever surfaces it is given
+    off = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, thin=False, edge_alpha=None)
+    on = upscale(rgb, cap.depth, method="superpixel", confidence=cap.confidence, edge_alpha=None)  # thin: default
     e_off, e_on = off[bg] - 3.0, on[bg] - 3.0
     assert np.median(e_off) < -0.03 and np.mean(np.abs(e_off) > 0.05) > 0.3
     assert abs(np.median(e_on)) < 0.02 and np.mean(np.abs(e_on) > 0.05) < 0.15

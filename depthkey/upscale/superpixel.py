@@ -141,8 +141,8 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     it than to their own) change sides, up to the share the reading allows; each takes the
     depth, superpixel and confidence of the nearest pixel of its new side
     (:mod:`depthkey.upscale._coverage`). Samples whose window holds depths less than six noise
-    stds apart are left alone. Last step, in the full setting and the preview (about 2 ms a
-    1080p frame). On the benchmark: NADEC 0.553 -> 0.548 % on the primary scenes, 0.640 ->
+    stds apart are left alone. Full setting only (about 1.5 ms a 1080p frame; the preview
+    leaves it out since the edge alpha below came in). On the benchmark: NADEC 0.553 -> 0.548 % on the primary scenes, 0.640 ->
     0.628 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm;
     wrong key pixels on the sample plate 0.249 -> 0.221 %; orphans unchanged (1.08 %).
 ``gaps=True``
@@ -158,6 +158,23 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     re-simulated captures, all of it one patch where 184 of the 185 pixels that moved came
     nearer the ground truth, to 2.23 m against its 2.15 m, just outside the metric's interval;
     the noisy inputs, the preview, the orphans and the smooth RMSE unchanged.
+``edge_alpha=0.5``
+    A pixel on a depth edge mixes the colours of both sides; SLIC often gives one that is
+    mostly background to the foreground superpixel next to it (on Middlebury a third of the
+    pixels just outside the objects carried the object's depth, most with less than half its
+    colour). Last step: every pixel with a farther 4-neighbour (beyond the noise tolerance)
+    measures its share of its own side's colour against the colours two pixels either side
+    along that line (the two-colour compositing equation, least squares in scene-linear RGB);
+    below ``edge_alpha`` it takes the farther neighbour's depth, superpixel and confidence
+    (:mod:`depthkey.upscale._alpha`). Only the near side gives pixels up: a background pixel
+    mostly of the foreground's colour stays (the key's anti-aliasing gives it its coverage),
+    while a foreground pixel mostly of the background's would put the background's colour into
+    the key's edge. In the full setting and the preview, about 1 ms a 1080p frame. On the
+    benchmark: NADEC 0.487 -> 0.471 % on the primary scenes (the sample plate 0.421 -> 0.404 %),
+    0.621 -> 0.608 % on the re-simulated captures, 0.767 -> 0.748 % on the noisy inputs, the
+    preview's 0.567 -> 0.510 %; wrong key pixels on the sample plate 0.204 -> 0.199 %; orphans
+    and smooth RMSE unchanged. Re-deciding both sides at one half instead raised NADEC on
+    Middlebury (0.506 % on the primary scenes).
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
@@ -194,6 +211,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
+from ._alpha import EDGE_ALPHA, alpha_edges
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
 from ._coverage import coverage_consistent, footprint_ranges
 from ._gaps import fill_gaps
@@ -237,14 +255,15 @@ ITERATIONS = {"slic": 4}
 
 #: The plain method of Hach et al. 2016 (every extension off).
 PAPER = dict(surface="constant", votes="base", reject_flying=False, ambiguous="off", neighbours=0.0, refine_edges=0,
-             thin=False, snap=False, coverage=False, gaps=False)
+             thin=False, snap=False, coverage=False, gaps=False, edge_alpha=None)
 
 #: What ``preview=True`` means: segmentation at half resolution, one SLIC iteration and no
 #: connectivity step (the estimate does not need connected superpixels), planes fitted to the
 #: superpixel's own sample box only (no ring of support samples), no pixel-level edge
-#: refinement and no thin-structure correction (both need the full-resolution label map).
+#: refinement and no thin-structure correction (both need the full-resolution label map), and
+#: no coverage check (about 1.5 ms: it paid for the edge alpha, which gains the preview more).
 #: Its NADEC against the full setting: ``benchmarks/results/superpixel_upscale.md``.
-PREVIEW = dict(scale=2, iterations=1, support=0, connected=False, refine_edges=0, thin=False)
+PREVIEW = dict(scale=2, iterations=1, support=0, connected=False, refine_edges=0, thin=False, coverage=False)
 
 _OK, _BIMODAL, _NOVOTE = 0, 1, 2
 _MIN_TOL = 0.002  # metres: the smallest noise tolerance
@@ -1974,8 +1993,9 @@ def superpixel(
     refine_edges: int | None = None,
     thin: bool | None = None,
     snap: bool = True,
-    coverage: bool = True,
+    coverage: bool | None = None,
     gaps: bool = True,
+    edge_alpha: float | None = EDGE_ALPHA,
     preview: bool = False,
     scale: int | None = None,
     connected: bool | None = None,
@@ -1987,7 +2007,7 @@ def superpixel(
 
     The defaults are the extended method (module notes); ``**PAPER`` (``surface="constant",
     votes="base", reject_flying=False, ambiguous="off", neighbours=0, refine_edges=0, thin=False,
-    snap=False, coverage=False``) is the plain method of the paper.
+    snap=False, coverage=False, gaps=False, edge_alpha=None``) is the plain method of the paper.
 
     Parameters
     ----------
@@ -2077,19 +2097,24 @@ def superpixel(
     snap : bool
         In-between superpixels with a clear colour match on one side take that side's depth
         (module notes, :mod:`depthkey.upscale._snap`). Default True (off in :data:`PAPER`).
-    coverage : bool
+    coverage : bool, optional
         Pixels of mixed footprints change sides where the painted share of the nearer surface
         disagrees with the flying sample's reading and the colour says which pixels (module
-        notes, :mod:`depthkey.upscale._coverage`). Default True (off in :data:`PAPER`).
+        notes, :mod:`depthkey.upscale._coverage`). Default True, and False with ``preview``
+        (off in :data:`PAPER`).
     gaps : bool
         Footprints whose sample reads farther than they are painted, beyond the noise, open a
         gap onto the surface behind, where the colour says which pixels (module notes,
         :mod:`depthkey.upscale._gaps`). Default True (off in :data:`PAPER`).
+    edge_alpha : float or None
+        A pixel on the near side of a depth edge whose share of the near side's colour is
+        below this (0 < edge_alpha <= 1) takes the farther neighbour's depth (module notes,
+        :mod:`depthkey.upscale._alpha`). Default 0.5; None switches it off (as :data:`PAPER`).
     preview : bool
         Fast setting: :data:`PREVIEW` (segmentation at half resolution, one SLIC iteration
         without the connectivity step, no support ring, no edge refinement, no thin-structure
-        correction), unless ``scale`` / ``iterations`` / ``support`` / ``connected`` /
-        ``refine_edges`` / ``thin`` are given.
+        correction, no coverage check), unless ``scale`` / ``iterations`` / ``support`` /
+        ``connected`` / ``refine_edges`` / ``thin`` / ``coverage`` are given.
     scale : int, optional
         Segment at ``1 / scale`` resolution (1 to 8); default 1 (2 with ``preview``).
     connected : bool, optional
@@ -2171,9 +2196,13 @@ def superpixel(
         thin = PREVIEW["thin"] if preview else scale == 1
     thin = _bool("thin", thin)
     snap = _bool("snap", snap)
+    if coverage is None:
+        coverage = PREVIEW["coverage"] if preview else True
     coverage = _bool("coverage", coverage)
     gaps = _bool("gaps", gaps)
     graph_colour = _bool("graph_colour", graph_colour)
+    if edge_alpha is not None:
+        edge_alpha = check_number("edge_alpha", edge_alpha, low=0, high=1, low_open=True)
     if thin and scale > 1:
         raise ParameterError(f"thin: the thin-structure correction needs scale=1, found scale={scale} (set thin=False)")
     connected = _bool("connected", connected)
@@ -2328,7 +2357,8 @@ def superpixel(
                              (nb, n_nb))
         _move_surfaces(model, shifts)  # the surfaces follow (the edge refinement evaluates them)
 
-    if given_labels and (refine_edges or ((coverage or gaps) and ws == 1)):  # the caller's array: never modified
+    moves = coverage or gaps or edge_alpha is not None  # the steps that move pixels to other superpixels
+    if given_labels and (refine_edges or (moves and ws == 1)):  # the caller's array: never modified
         labels = labels.copy()
     if refine_edges:
         _refine_edges(labels, out, conf, return_confidence, lab_img, xl, yl, k_sigma, model, sxf, syf, refine_edges)
@@ -2340,6 +2370,12 @@ def superpixel(
     if coverage:
         coverage_consistent(out, depth, sigma_rel, lab_img, labels=labels if ws == 1 else None,
                             conf=conf if return_confidence else None, xw=xw, yw=yw, ranges=ranges)
+
+    if return_labels and ws > 1:
+        labels, ws = _upsample_labels(labels, ws, H, W), 1
+    if edge_alpha is not None:
+        alpha_edges(out, rgb, k_sigma, threshold=edge_alpha, labels=labels if ws == 1 else None,
+                    conf=conf if return_confidence else None, min_tol=_MIN_TOL)
 
     mask = far_mask_hr(far, (H, W))
     if mask is not None:
