@@ -237,7 +237,8 @@ def alpha_edges(out, rgb, k_sigma, *, threshold=EDGE_ALPHA, grow=None, labels=No
     src = np.empty((H, (W + 7) // 8 * 8), np.uint8)
     cnt = np.empty(H, np.int64)
     # float32 tolerances: the row comparisons stay in single precision (twice the SIMD width)
-    _decide(out, rgb, np.float32(k_sigma), np.float32(min_tol), float(threshold), float(np.inf if grow is None else grow), float(contrast),
+    grow = np.inf if grow is None else grow
+    _decide(out, rgb, np.float32(k_sigma), np.float32(min_tol), float(threshold), float(grow), float(contrast),
             int(offset), src, cnt, min(H, 32))
     with_labels = labels is not None
     with_conf = conf is not None

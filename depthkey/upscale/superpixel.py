@@ -142,9 +142,11 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     depth, superpixel and confidence of the nearest pixel of its new side
     (:mod:`depthkey.upscale._coverage`). Samples whose window holds depths less than six noise
     stds apart are left alone. Full setting only (about 1.5 ms a 1080p frame; the preview
-    leaves it out since the edge alpha below came in). On the benchmark: NADEC 0.553 -> 0.548 % on the primary scenes, 0.640 ->
-    0.628 % on the re-simulated captures, the preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm;
-    wrong key pixels on the sample plate 0.249 -> 0.221 %; orphans unchanged (1.08 %).
+    leaves it out since the edge alpha below came in). On the benchmark when it came in: NADEC
+    0.553 -> 0.548 % on the primary scenes, 0.640 -> 0.628 % on the re-simulated captures, the
+    preview's 0.661 -> 0.647 %; RMSE 3.05 -> 2.98 cm; wrong key pixels on the sample plate
+    0.249 -> 0.221 %; orphans unchanged (1.08 %). In the current run it costs a little NADEC
+    (0.469 -> 0.471 %) for its RMSE (2.99 -> 2.92 cm) and key (0.220 -> 0.199 %).
 ``gaps=True``
     A gap in an object narrower than about two ToF pixels (a hole, the eye of a handle) has no
     sample of its own: its superpixel takes the object's depth, or its footprint's mixed
@@ -170,11 +172,12 @@ Beyond the paper (each a keyword; :data:`PAPER` switches all of them off)
     mostly of the foreground's colour stays (the key's anti-aliasing gives it its coverage),
     while a foreground pixel mostly of the background's would put the background's colour into
     the key's edge. In the full setting and the preview, about 1 ms a 1080p frame. On the
-    benchmark: NADEC 0.487 -> 0.471 % on the primary scenes (the sample plate 0.421 -> 0.404 %),
-    0.621 -> 0.608 % on the re-simulated captures, 0.767 -> 0.748 % on the noisy inputs, the
-    preview's 0.567 -> 0.510 %; wrong key pixels on the sample plate 0.204 -> 0.199 %; orphans
-    and smooth RMSE unchanged. Re-deciding both sides at one half instead raised NADEC on
-    Middlebury (0.506 % on the primary scenes).
+    benchmark: NADEC 0.487 -> 0.471 % on the primary scenes (the sample plate 0.42 -> 0.41 %),
+    0.610 -> 0.595 % on the re-simulated captures, 0.767 -> 0.748 % on the noisy inputs, the
+    preview's 0.567 -> 0.510 % (with the coverage check it no longer runs; 0.496 % with it);
+    wrong key pixels on the sample plate 0.204 -> 0.199 %; orphans and smooth RMSE unchanged.
+    Re-deciding both sides at one half instead raised NADEC on Middlebury (0.506 % on the
+    primary scenes).
 ``return_confidence=True``
     Per pixel, the share of its superpixel's votes (flying ones included) in the winning mode
     (within the tolerance when a refinement is on, the modal bin for the paper); 0 where a
