@@ -521,6 +521,18 @@ def main(argv=None) -> int:
     if args.speed_only:
         return speed_only(args, t_start)
 
+    # speed first: the timing then follows the moment the run was started at (on a shared
+    # machine, one chosen when it is quiet), not the minutes of quality scenes
+    log("speed")
+    from depthkey.bench import load_sample
+
+    sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
+    times = speed(sample.rgb, sample.grid, sample.confidence, args.repeat)
+    ref_key = "reference (skimage SLIC + numpy mode)"
+    log("memory")
+    mem_full = memory(sample.rgb, sample.grid, sample.confidence, {})
+    mem_prev = memory(sample.rgb, sample.grid, sample.confidence, {"preview": True})
+
     scenes = bench.load_scenes(data_dir=args.data, samples_dir=args.samples, quick=args.quick)
     primary = [s for s in scenes if "-noisy-" not in s.name]
     noisy = [s for s in scenes if "-noisy-" in s.name]
@@ -539,16 +551,6 @@ def main(argv=None) -> int:
         seed_names = [s.name for s in extra]
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
                               {k: VARIANTS[k] for k in SEED_VARIANTS})
-
-    log("speed")
-    from depthkey.bench import load_sample
-
-    sample = load_sample(str(REPO / "samples" / "studio.1001.exr"))
-    times = speed(sample.rgb, sample.grid, sample.confidence, args.repeat)
-    ref_key = "reference (skimage SLIC + numpy mode)"
-    log("memory")
-    mem_full = memory(sample.rgb, sample.grid, sample.confidence, {})
-    mem_prev = memory(sample.rgb, sample.grid, sample.confidence, {"preview": True})
 
     # ---- bars
     bic = mean_of(rows, "bicubic", names, 0)
