@@ -38,7 +38,9 @@ from numba import njit, prange
 
 from depthkey.facets import noise_tolerance
 
-__all__ = ["alpha_edges", "EDGE_ALPHA", "EDGE_OFFSET", "EDGE_CONTRAST"]
+from ._coverage import pass_inputs
+
+__all__ = ["alpha_edges", "apart", "EDGE_ALPHA", "EDGE_OFFSET", "EDGE_CONTRAST"]
 
 #: The least share of the near side's colour of an edge pixel that stays on the near surface.
 EDGE_ALPHA = 0.5
@@ -62,8 +64,9 @@ def _step(d):
 
 
 @njit(cache=True, inline="always")
-def _apart(za, zb, k_sigma, min_tol):
-    """Depths on different surfaces: apart by more than the noise tolerance of both."""
+def apart(za, zb, k_sigma, min_tol):
+    """Depths on different surfaces: apart by more than the noise tolerance of both (False
+    when either is NaN). The upscaler's edge refinement marks its edges with it too."""
     return abs(zb - za) > noise_tolerance(max(za, zb), k_sigma, min_tol)
 
 
@@ -71,9 +74,7 @@ def _apart(za, zb, k_sigma, min_tol):
 def _row_apart(za, zb, k_sigma, min_tol, flag):
     """``flag[x]``: ``za[x]`` and ``zb[x]`` lie on different surfaces (0 where either is NaN)."""
     for x in range(za.size):
-        a = za[x]
-        b = zb[x]
-        flag[x] = np.uint8(abs(b - a) > max(k_sigma * max(a, b), min_tol))
+        flag[x] = np.uint8(apart(za[x], zb[x], k_sigma, min_tol))
 
 
 @njit(cache=True, inline="always")
@@ -90,11 +91,11 @@ def _pixel(out, rgb, y, x, k_sigma, min_tol, threshold, grow, contrast, off):
         if ay < 0 or ay >= H or ax < 0 or ax >= W or by < 0 or by >= H or bx < 0 or bx >= W:
             continue
         zq = out[y + dy, x + dx]
-        if not _apart(zp, zq, k_sigma, min_tol):
+        if not apart(zp, zq, k_sigma, min_tol):
             continue
         za = out[ay, ax]
         zb = out[by, bx]
-        if not (za == za and zb == zb) or _apart(zp, za, k_sigma, min_tol) or _apart(zq, zb, k_sigma, min_tol):
+        if not (za == za and zb == zb) or apart(zp, za, k_sigma, min_tol) or apart(zq, zb, k_sigma, min_tol):
             continue  # A is not on the pixel's surface, or B not on the neighbour's
         s = 0.0
         n2 = 0.0
@@ -105,7 +106,7 @@ def _pixel(out, rgb, y, x, k_sigma, min_tol, threshold, grow, contrast, off):
             s += (rgb[y, x, ch] - b_) * (a_ - b_)
             n2 += (a_ - b_) * (a_ - b_)
             e += a_ * a_ + b_ * b_
-        if not n2 > contrast * e or n2 <= 0.0:
+        if not n2 > contrast * e:  # also n2 > 0: the sides differ
             continue
         own = s / n2  # the pixel's share of its own side's colour
         near = zq > zp
@@ -240,7 +241,5 @@ def alpha_edges(out, rgb, k_sigma, *, threshold=EDGE_ALPHA, grow=None, labels=No
     grow = np.inf if grow is None else grow
     _decide(out, rgb, np.float32(k_sigma), np.float32(min_tol), float(threshold), float(grow), float(contrast),
             int(offset), src, cnt, min(H, 32))
-    with_labels = labels is not None
-    with_conf = conf is not None
-    return int(_apply(out, labels if with_labels else np.zeros((1, 1), np.int32), with_labels,
-                      conf if with_conf else np.zeros((1, 1), np.float32), with_conf, src, cnt))
+    _, _, (with_labels, lab_in), (with_conf, conf_in) = pass_inputs(out, labels, conf, None, None)
+    return int(_apply(out, lab_in, with_labels, conf_in, with_conf, src, cnt))

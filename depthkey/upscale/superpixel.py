@@ -214,7 +214,7 @@ from depthkey._parallel import own_chunking
 from depthkey.errors import ParameterError
 from depthkey.facets import axis_offset, noise_tolerance
 
-from ._alpha import EDGE_ALPHA, alpha_edges
+from ._alpha import EDGE_ALPHA, alpha_edges, apart
 from ._snap import SNAP_SIGMAS, SNAP_SIGMAS_SMOOTH, lab_dist2, measured, snap_between
 from ._coverage import coverage_consistent, footprint_ranges
 from ._gaps import fill_gaps
@@ -1482,19 +1482,8 @@ def _edge_marks(labels, out, k_sigma):  # pragma: no cover - numba
             if not (right or down):
                 continue
             za = out[y, x]
-            if za != za:
-                continue
-            ta = noise_tolerance(za, k_sigma, _MIN_TOL)
-            hit = False
-            if right:
-                zb = out[y, x + 1]
-                if zb == zb and abs(zb - za) > max(ta, noise_tolerance(zb, k_sigma, _MIN_TOL)):
-                    hit = True
-            if down and not hit:
-                zb = out[y + 1, x]
-                if zb == zb and abs(zb - za) > max(ta, noise_tolerance(zb, k_sigma, _MIN_TOL)):
-                    hit = True
-            if hit:
+            if (right and apart(za, out[y, x + 1], k_sigma, _MIN_TOL)) or (
+                    down and apart(za, out[y + 1, x], k_sigma, _MIN_TOL)):
                 mark[y, x] = True
                 c += 1
         cnt[y] = c
