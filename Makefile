@@ -61,7 +61,7 @@ test-lts: $(foreach v,$(LTS),.venv-blender$(v)/.test)
 
 bench: $(VENV)/.test
 	OMP_WAIT_POLICY=PASSIVE $(VENV)/bin/depthkey bench
-	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixel_upscale.py --seeds 11 12
+	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixel_upscale.py --seeds 11 12 --check-seeds 21 22 23 24
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_temporal.py
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_offset.py
 	OMP_WAIT_POLICY=PASSIVE $(PY) benchmarks/bench_superpixels_speed.py --out benchmarks/results/superpixels_speed.md

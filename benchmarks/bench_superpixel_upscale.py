@@ -30,7 +30,9 @@ Quality (the scenes and metrics of ``depthkey bench``: :func:`depthkey.bench.loa
     provided noisy inputs (block means of the ground truth in disparity plus noise: mixed at the
     edges linearly, not as phasors) are reported separately. ``--seeds`` adds the
     simulated scenes re-captured with other noise seeds (a check that the settings were not
-    tuned to one noise realisation).
+    tuned to one noise realisation). ``--check-seeds`` adds captures with seeds that no setting
+    was chosen on (:data:`CHECK_SEEDS`): the comparisons, the default and the preview on them,
+    with the bars' differences as paired means and their standard errors over the captures.
 
 Speed (1920x1080 RGB + 160x90 ToF of the sample plate, in memory, this machine)
     * reference: a plain implementation of the paper -- scikit-image SLIC
@@ -47,7 +49,8 @@ Writes ``benchmarks/results/superpixel_upscale.md`` and ``superpixel_upscale.png
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 9] [--seeds 11 12] [--quick]
+    .venv/bin/python benchmarks/bench_superpixel_upscale.py [--repeat 9] [--seeds 11 12]
+        [--check-seeds 21 22 23 24] [--quick]
     .venv/bin/python benchmarks/bench_superpixel_upscale.py --speed-only [--repeat 9] [--out DIR]
 """
 
@@ -103,6 +106,13 @@ VARIANTS = {
 #: The rows also evaluated on the re-simulated captures.
 SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps",
                  "default-colour", "default-alpha", "default+split", "preview", "preview+coverage")
+
+#: Noise seeds of the check captures. No setting of the upscaler was chosen looking at them:
+#: they were first evaluated on 2026-12-15, after the last setting had been fixed. The
+#: comparison methods and the rows measured on them.
+CHECK_SEEDS = (21, 22, 23, 24)
+CHECK_METHODS = ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis")
+CHECK_VARIANTS = ("default", "preview")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
 KEY_RANGE = dict(near=1.2, far=2.05)
@@ -257,6 +267,86 @@ def sites_text(fl, rows, names):
 
 def mean_of(rows, name, names, k):
     return float(np.nanmean([rows[name][n][k] for n in names]))
+
+
+def paired(rows, a, b, names, k):
+    """Mean and standard error over the scenes ``names`` of ``rows[a] - rows[b]`` in column ``k``
+    (NaN entries left out)."""
+    d = np.array([rows[a][n][k] - rows[b][n][k] for n in names], float)
+    d = d[np.isfinite(d)]
+    se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
+    return float(d.mean()), se
+
+
+def geometry(name):
+    """The scene a capture was re-simulated from: ``art-sim-x8-s21`` -> ``art-sim-x8`` (a name
+    without a seed suffix is its own)."""
+    import re
+
+    return re.sub(r"-s\d+$", "", name)
+
+
+def check_section(rows, names, comparisons, seeds):
+    """Markdown of the check captures: the bars on them (paired differences with standard
+    errors over the captures) and every row's means, per scene averaged over the seeds."""
+    ours = mean_of(rows, "default", names, 0)
+    bic = mean_of(rows, "bicubic", names, 0)
+    prev = mean_of(rows, "preview", names, 0)
+    best = min(comparisons, key=lambda m: mean_of(rows, m, names, 0))
+    best_sm = min(comparisons, key=lambda m: mean_of(rows, m, names, 2))
+    d_bic, se_bic = paired(rows, "default", "bicubic", names, 0)
+    d_best, se_best = paired(rows, "default", best, names, 0)
+    d_sm, se_sm = paired(rows, "default", best_sm, names, 2)
+    d_prev, se_prev = paired(rows, "preview", "default", names, 0)
+    orphan = mean_of(rows, "default", names, 5)
+
+    def ok(cond):
+        return "**met**" if cond else "**not met**"
+
+    geos = list(dict.fromkeys(geometry(n) for n in names))
+    keyed = [n for n in names if n.startswith("sample")]
+    lines = [
+        f"## Check captures (noise seeds {', '.join(map(str, seeds))})",
+        "",
+        f"The simulated scenes captured again with noise seeds that no setting of the upscaler was chosen on "
+        f"({len(names)} captures). Differences are paired, capture by capture: mean +- standard error over the "
+        "captures (the spread of one noise realisation against another, on the same geometry).",
+        "",
+        "| bar, on the check captures | measured | |",
+        "|---|---|---|",
+        f"| NADEC >= 60 % below bicubic | {100 * ours:.3f} % vs {100 * bic:.3f} %: {100 * (1 - ours / bic):.0f} % below "
+        f"(default - bicubic {100 * d_bic:+.3f} +- {100 * se_bic:.3f} points) | {ok(ours <= 0.4 * bic)} |",
+        f"| NADEC below every comparison method | best comparison `{best}` {100 * mean_of(rows, best, names, 0):.3f} % "
+        f"(default - {best} {100 * d_best:+.3f} +- {100 * se_best:.3f} points) | {ok(ours < mean_of(rows, best, names, 0))} |",
+        f"| RMSE smooth <= best comparison | {100 * mean_of(rows, 'default', names, 2):.2f} cm vs `{best_sm}` "
+        f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm (default - {best_sm} {100 * d_sm:+.2f} +- {100 * se_sm:.2f} cm) "
+        f"| {ok(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
+        f"| no flying pixels beyond the noise (orphan rule) | {100 * orphan:.2f} % (bicubic "
+        f"{100 * mean_of(rows, 'bicubic', names, 5):.2f} %; the ground truth + noise scores 0 on the primary scenes) "
+        f"| {ok(orphan <= 0.001)} |",
+        f"| preview NADEC within 20 % of full | {100 * prev:.3f} % vs {100 * ours:.3f} % ({100 * (prev / ours - 1):+.0f} %; "
+        f"preview - default {100 * d_prev:+.3f} +- {100 * se_prev:.3f} points) | {ok(prev <= 1.2 * ours)} |",
+        "",
+        "NADEC in % per scene, the mean over its captures (lowest in bold), then the means over all captures; "
+        "default - row = the paired difference in NADEC points.",
+        "",
+        "| method | " + " | ".join(geos) + " | mean NADEC % | default - row | RMSE smooth cm | orphan % |"
+        + (" key err % |" if keyed else ""),
+        "|" + "---|" * (len(geos) + 5 + bool(keyed)),
+    ]
+    order = list(comparisons) + [v for v in CHECK_VARIANTS if v in rows]
+    per = {m: {g: float(np.mean([rows[m][n][0] for n in names if geometry(n) == g])) for g in geos} for m in order}
+    low = {g: min(per[m][g] for m in order) for g in geos}
+    for m in order:
+        cells = [f"**{100 * per[m][g]:.2f}**" if per[m][g] == low[g] else f"{100 * per[m][g]:.2f}" for g in geos]
+        diff = "" if m == "default" else "{:+.3f} +- {:.3f}".format(*(100 * v for v in paired(rows, "default", m, names, 0)))
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {100 * mean_of(rows, m, names, 0):.3f} | {diff} "
+                     f"| {100 * mean_of(rows, m, names, 2):.2f} | {100 * mean_of(rows, m, names, 5):.2f} |"
+                     + (f" {100 * mean_of(rows, m, keyed, 6):.3f} |" if keyed else ""))
+    spread = {g: [rows["default"][n][0] for n in names if geometry(n) == g] for g in geos}
+    lines += ["", "The default's NADEC from one capture to the next, per scene (lowest - highest, %): "
+              + ", ".join(f"{g} {100 * min(v):.2f}-{100 * max(v):.2f}" for g, v in spread.items()) + "."]
+    return "\n".join(lines)
 
 
 def quality_table(rows, names, comparisons, variants):
@@ -513,6 +603,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(REPO / "benchmarks" / "results"))
     p.add_argument("--repeat", type=int, default=9)
     p.add_argument("--seeds", type=int, nargs="*", default=[])
+    p.add_argument("--check-seeds", type=int, nargs="*", default=[],
+                   help=f"captures with seeds no setting was chosen on (the record run: {' '.join(map(str, CHECK_SEEDS))})")
     p.add_argument("--quick", action="store_true", help="one Middlebury scene, no comparison methods but bicubic/gf2/fbs")
     p.add_argument("--speed-only", action="store_true",
                    help="only the speed and memory part; writes superpixel_upscale_speed.md to --out")
@@ -552,6 +644,14 @@ def main(argv=None) -> int:
         rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
                               {k: VARIANTS[k] for k in SEED_VARIANTS})
 
+    rows_check, check_names = {}, []
+    if args.check_seeds:
+        log(f"quality: check captures, seeds {args.check_seeds}")
+        extra = resimulate(primary, args.check_seeds)
+        check_names = [s.name for s in extra]
+        rows_check = evaluate(extra, [m for m in CHECK_METHODS if m in comparisons],
+                              {k: VARIANTS[k] for k in CHECK_VARIANTS})
+
     # ---- bars
     bic = mean_of(rows, "bicubic", names, 0)
     ours = mean_of(rows, "default", names, 0)
@@ -578,7 +678,8 @@ def main(argv=None) -> int:
         "",
         f"Run {time.strftime('%Y-%m-%d %H:%M')} on {platform.machine()}, {os.cpu_count()} cores (shared), "
         f"{time.time() - t_start:.0f} s in all, by `benchmarks/bench_superpixel_upscale.py`"
-        + (f" (--seeds {' '.join(map(str, args.seeds))})" if args.seeds else "") + ".",
+        + (f" (--seeds {' '.join(map(str, args.seeds))})" if args.seeds else "")
+        + (f" (--check-seeds {' '.join(map(str, args.check_seeds))})" if args.check_seeds else "") + ".",
         "",
         "## The bars",
         "",
@@ -672,6 +773,17 @@ def main(argv=None) -> int:
                "(`colour_sigma=8`) and the 4 SLIC iterations were chosen looking at these rows too (a setting had to "
                "help or be neutral on all three sets), so for those two they are a second set, not an unseen one:", "",
                quality_table(rows_seeds, seed_names, cm, SEED_VARIANTS), ""]
+    if rows_check:
+        cbic = mean_of(rows_check, "bicubic", check_names, 0)
+        cours = mean_of(rows_check, "default", check_names, 0)
+        cbest = min((m for m in CHECK_METHODS if m in comparisons), key=lambda m: mean_of(rows_check, m, check_names, 0))
+        at = next(i for i, line in enumerate(md) if line.startswith("| NADEC below every comparison")) + 1
+        md.insert(at, f"| (both NADEC bars on the check captures, below) | {100 * cours:.3f} % vs bicubic {100 * cbic:.3f} % "
+                      f"({100 * (1 - cours / cbic):.0f} % below); best comparison `{cbest}` "
+                      f"{100 * mean_of(rows_check, cbest, check_names, 0):.3f} % | "
+                      f"{ok(cours <= 0.4 * cbic and cours < mean_of(rows_check, cbest, check_names, 0))} |")
+        md += [check_section(rows_check, check_names, [m for m in CHECK_METHODS if m in comparisons],
+                             args.check_seeds), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",
