@@ -107,11 +107,12 @@ VARIANTS = {
 SEED_VARIANTS = ("paper", "default", "default-thin", "default-snap", "default-coverage", "default-gaps",
                  "default-colour", "default-alpha", "default+split", "preview", "preview+coverage")
 
+#: The comparison methods also run on the re-simulated and the check captures.
+CAPTURE_METHODS = ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis")
 #: Noise seeds of the check captures. No setting of the upscaler was chosen looking at them:
-#: they were first evaluated on 2026-12-15, after the last setting had been fixed. The
-#: comparison methods and the rows measured on them.
+#: they were first evaluated on 2026-12-15, after the last setting had been fixed. The rows
+#: measured on them besides :data:`CAPTURE_METHODS`.
 CHECK_SEEDS = (21, 22, 23, 24)
-CHECK_METHODS = ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis")
 CHECK_VARIANTS = ("default", "preview")
 
 #: The depth key of the sample plate measured against the ground truth's: the demo's range.
@@ -269,6 +270,11 @@ def mean_of(rows, name, names, k):
     return float(np.nanmean([rows[name][n][k] for n in names]))
 
 
+def verdict(cond):
+    """A bar's verdict cell."""
+    return "**met**" if cond else "**not met**"
+
+
 def paired(rows, a, b, names, k):
     """Mean and standard error over the scenes ``names`` of ``rows[a] - rows[b]`` in column ``k``
     (NaN entries left out)."""
@@ -300,9 +306,6 @@ def check_section(rows, names, comparisons, seeds):
     d_prev, se_prev = paired(rows, "preview", "default", names, 0)
     orphan = mean_of(rows, "default", names, 5)
 
-    def ok(cond):
-        return "**met**" if cond else "**not met**"
-
     geos = list(dict.fromkeys(geometry(n) for n in names))
     keyed = [n for n in names if n.startswith("sample")]
     lines = [
@@ -315,17 +318,17 @@ def check_section(rows, names, comparisons, seeds):
         "| bar, on the check captures | measured | |",
         "|---|---|---|",
         f"| NADEC >= 60 % below bicubic | {100 * ours:.3f} % vs {100 * bic:.3f} %: {100 * (1 - ours / bic):.0f} % below "
-        f"(default - bicubic {100 * d_bic:+.3f} +- {100 * se_bic:.3f} points) | {ok(ours <= 0.4 * bic)} |",
+        f"(default - bicubic {100 * d_bic:+.3f} +- {100 * se_bic:.3f} points) | {verdict(ours <= 0.4 * bic)} |",
         f"| NADEC below every comparison method | best comparison `{best}` {100 * mean_of(rows, best, names, 0):.3f} % "
-        f"(default - {best} {100 * d_best:+.3f} +- {100 * se_best:.3f} points) | {ok(ours < mean_of(rows, best, names, 0))} |",
+        f"(default - {best} {100 * d_best:+.3f} +- {100 * se_best:.3f} points) | {verdict(ours < mean_of(rows, best, names, 0))} |",
         f"| RMSE smooth <= best comparison | {100 * mean_of(rows, 'default', names, 2):.2f} cm vs `{best_sm}` "
         f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm (default - {best_sm} {100 * d_sm:+.2f} +- {100 * se_sm:.2f} cm) "
-        f"| {ok(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
+        f"| {verdict(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
         f"| no flying pixels beyond the noise (orphan rule) | {100 * orphan:.2f} % (bicubic "
         f"{100 * mean_of(rows, 'bicubic', names, 5):.2f} %; the ground truth + noise scores 0 on the primary scenes) "
-        f"| {ok(orphan <= 0.001)} |",
+        f"| {verdict(orphan <= 0.001)} |",
         f"| preview NADEC within 20 % of full | {100 * prev:.3f} % vs {100 * ours:.3f} % ({100 * (prev / ours - 1):+.0f} %; "
-        f"preview - default {100 * d_prev:+.3f} +- {100 * se_prev:.3f} points) | {ok(prev <= 1.2 * ours)} |",
+        f"preview - default {100 * d_prev:+.3f} +- {100 * se_prev:.3f} points) | {verdict(prev <= 1.2 * ours)} |",
         "",
         "NADEC in % per scene, the mean over its captures (lowest in bold), then the means over all captures; "
         "default - row = the paired difference in NADEC points.",
@@ -564,9 +567,6 @@ def speed_only(args, t_start) -> int:
     prev_t = min(times["ours, preview (preview=True)"])
     med = {k: float(np.median(v)) for k, v in times.items()}
 
-    def ok(cond):
-        return "**met**" if cond else "**not met**"
-
     md = [
         "# Superpixel ML upscaler (issue 5): speed only",
         "",
@@ -577,12 +577,12 @@ def speed_only(args, t_start) -> int:
         "| bar | measured | |",
         "|---|---|---|",
         f"| full upscale >= 15x faster than the reference | {1000 * full_t:.0f} ms vs {1000 * ref_t:.0f} ms: "
-        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {ok(ref_t / full_t >= 15)} |",
+        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {verdict(ref_t / full_t >= 15)} |",
         f"| preview >= 50x faster | {1000 * prev_t:.0f} ms: {ref_t / prev_t:.1f}x (medians "
-        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {ok(ref_t / prev_t >= 50)} |",
+        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {verdict(ref_t / prev_t >= 50)} |",
         f"| peak memory < 1 GB per frame | peak RSS {mem_full[1]:.0f} MB full, {mem_prev[1]:.0f} MB preview "
         f"({mem_full[1] - mem_full[0]:.0f} / {mem_prev[1] - mem_prev[0]:.0f} MB added by the upscale) | "
-        f"{ok(max(mem_full[1], mem_prev[1]) < 1024)} |",
+        f"{verdict(max(mem_full[1], mem_prev[1]) < 1024)} |",
         "",
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",
@@ -641,7 +641,7 @@ def main(argv=None) -> int:
         log(f"quality: re-simulated with seeds {args.seeds}")
         extra = resimulate(primary, args.seeds)
         seed_names = [s.name for s in extra]
-        rows_seeds = evaluate(extra, [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons],
+        rows_seeds = evaluate(extra, [m for m in CAPTURE_METHODS if m in comparisons],
                               {k: VARIANTS[k] for k in SEED_VARIANTS})
 
     rows_check, check_names = {}, []
@@ -649,7 +649,7 @@ def main(argv=None) -> int:
         log(f"quality: check captures, seeds {args.check_seeds}")
         extra = resimulate(primary, args.check_seeds)
         check_names = [s.name for s in extra]
-        rows_check = evaluate(extra, [m for m in CHECK_METHODS if m in comparisons],
+        rows_check = evaluate(extra, [m for m in CAPTURE_METHODS if m in comparisons],
                               {k: VARIANTS[k] for k in CHECK_VARIANTS})
 
     # ---- bars
@@ -670,9 +670,6 @@ def main(argv=None) -> int:
     orphan_floor = float(np.mean([fl[n][3] for n in names]))
     orphan = mean_of(rows, "default", names, 5)
 
-    def ok(cond):
-        return "**met**" if cond else "**not met**"
-
     md = [
         "# Superpixel ML upscaler (issue 5): quality and speed",
         "",
@@ -686,24 +683,24 @@ def main(argv=None) -> int:
         "| bar | measured | |",
         "|---|---|---|",
         f"| NADEC >= 60 % below bicubic (mean, primary scenes) | {100 * ours:.3f} % vs bicubic {100 * bic:.3f} %: "
-        f"{100 * (1 - ours / bic):.0f} % below | {ok(ours <= 0.4 * bic)} |",
-        f"| NADEC below every comparison method | best comparison `{best_cmp}` {100 * best_cmp_nadec:.3f} % | {ok(ours < best_cmp_nadec)} |",
+        f"{100 * (1 - ours / bic):.0f} % below | {verdict(ours <= 0.4 * bic)} |",
+        f"| NADEC below every comparison method | best comparison `{best_cmp}` {100 * best_cmp_nadec:.3f} % | {verdict(ours < best_cmp_nadec)} |",
         f"| RMSE smooth <= best comparison | {100 * mean_of(rows, 'default', names, 2):.2f} cm vs `{best_sm}` "
-        f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm | {ok(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
+        f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm | {verdict(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
         f"| no flying pixels beyond the noise (orphan rule: between the surfaces and on none) | {100 * orphan:.2f} % "
         f"vs GT + noise {100 * orphan_floor:.2f} % (bicubic {100 * mean_of(rows, 'bicubic', names, 5):.2f} %) | "
-        f"{ok(orphan <= max(1.2 * orphan_floor, 0.001))} |",
+        f"{verdict(orphan <= max(1.2 * orphan_floor, 0.001))} |",
         f"| (the same, 'between' rule of Table 1) | {100 * mean_of(rows, 'default', names, 3):.1f} % vs GT + noise "
-        f"{100 * fly_floor:.1f} % (GT itself {100 * fly_gt:.1f} %) | {ok(mean_of(rows, 'default', names, 3) <= 1.2 * fly_floor)} |",
+        f"{100 * fly_floor:.1f} % (GT itself {100 * fly_gt:.1f} %) | {verdict(mean_of(rows, 'default', names, 3) <= 1.2 * fly_floor)} |",
         f"| full upscale >= 15x faster than the reference | {1000 * full_t:.0f} ms vs {1000 * ref_t:.0f} ms: "
-        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {ok(ref_t / full_t >= 15)} |",
+        f"{ref_t / full_t:.1f}x (medians {med[ref_key] / med['ours, full (default)']:.1f}x) | {verdict(ref_t / full_t >= 15)} |",
         f"| preview >= 50x faster | {1000 * prev_t:.0f} ms: {ref_t / prev_t:.1f}x (medians "
-        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {ok(ref_t / prev_t >= 50)} |",
-        f"| preview NADEC within 20 % of full | {100 * prev:.3f} % vs {100 * ours:.3f} % ({100 * (prev / ours - 1):+.0f} %) | {ok(prev <= 1.2 * ours)} |",
+        f"{med[ref_key] / med['ours, preview (preview=True)']:.1f}x) | {verdict(ref_t / prev_t >= 50)} |",
+        f"| preview NADEC within 20 % of full | {100 * prev:.3f} % vs {100 * ours:.3f} % ({100 * (prev / ours - 1):+.0f} %) | {verdict(prev <= 1.2 * ours)} |",
         f"| peak memory < 1 GB per frame | peak RSS {mem_full[1]:.0f} MB full, {mem_prev[1]:.0f} MB preview, "
         f"of which {mem_full[0]:.0f} / {mem_prev[0]:.0f} MB before the upscale (interpreter, numba, "
         f"libraries, the frame): the upscale adds {mem_full[1] - mem_full[0]:.0f} / "
-        f"{mem_prev[1] - mem_prev[0]:.0f} MB | {ok(max(mem_full[1], mem_prev[1]) < 1024)} |",
+        f"{mem_prev[1] - mem_prev[0]:.0f} MB | {verdict(max(mem_full[1], mem_prev[1]) < 1024)} |",
         "",
         f"The ground truth itself scores NADEC {100 * gt_nadec:.3f} % on these scenes: the metric's 3-sigma intervals "
         "come from the bicubic base, so on Middlebury (object = a GT depth segment, patches holding slanted "
@@ -766,7 +763,7 @@ def main(argv=None) -> int:
                "mixed at the edges too, linearly in disparity rather than as phasors):", "",
                quality_table(rows_noisy, nn, comparisons, {"paper": 0, "default": 0}), ""]
     if rows_seeds:
-        cm = [m for m in ("bicubic", "gf2", "fbs", "fgs", "wmf", "sdis") if m in comparisons]
+        cm = [m for m in CAPTURE_METHODS if m in comparisons]
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise for them; the graph's colour term "
@@ -776,13 +773,13 @@ def main(argv=None) -> int:
     if rows_check:
         cbic = mean_of(rows_check, "bicubic", check_names, 0)
         cours = mean_of(rows_check, "default", check_names, 0)
-        cbest = min((m for m in CHECK_METHODS if m in comparisons), key=lambda m: mean_of(rows_check, m, check_names, 0))
+        cbest = min((m for m in CAPTURE_METHODS if m in comparisons), key=lambda m: mean_of(rows_check, m, check_names, 0))
         at = next(i for i, line in enumerate(md) if line.startswith("| NADEC below every comparison")) + 1
         md.insert(at, f"| (both NADEC bars on the check captures, below) | {100 * cours:.3f} % vs bicubic {100 * cbic:.3f} % "
                       f"({100 * (1 - cours / cbic):.0f} % below); best comparison `{cbest}` "
                       f"{100 * mean_of(rows_check, cbest, check_names, 0):.3f} % | "
-                      f"{ok(cours <= 0.4 * cbic and cours < mean_of(rows_check, cbest, check_names, 0))} |")
-        md += [check_section(rows_check, check_names, [m for m in CHECK_METHODS if m in comparisons],
+                      f"{verdict(cours <= 0.4 * cbic and cours < mean_of(rows_check, cbest, check_names, 0))} |")
+        md += [check_section(rows_check, check_names, [m for m in CAPTURE_METHODS if m in comparisons],
                              args.check_seeds), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
