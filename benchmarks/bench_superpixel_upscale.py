@@ -155,6 +155,13 @@ def resimulate(scenes, seeds):
     return out
 
 
+def recaptured(primary, seeds, methods, variants, what):
+    """:func:`evaluate` on the primary scenes re-simulated with ``seeds``: ``(rows, names)``."""
+    log(f"quality: {what}, seeds {list(seeds)}")
+    extra = resimulate(primary, seeds)
+    return evaluate(extra, methods, variants), [s.name for s in extra]
+
+
 def evaluate(scenes, methods, variants):
     """rows[name][scene] = (nadec, rmse, rmse_smooth, flying, seconds, orphan, key error)."""
     rows = {}
@@ -292,13 +299,19 @@ def geometry(name):
     return re.sub(r"-s\d+$", "", name)
 
 
+def nadec_bars(rows, names, comparisons):
+    """Mean NADEC of the default and of bicubic over ``names``, the comparison with the lowest
+    mean and that mean: ``(ours, bicubic, best, best_nadec)``."""
+    best = min(comparisons, key=lambda m: mean_of(rows, m, names, 0))
+    return (mean_of(rows, "default", names, 0), mean_of(rows, "bicubic", names, 0), best,
+            mean_of(rows, best, names, 0))
+
+
 def check_section(rows, names, comparisons, seeds):
     """Markdown of the check captures: the bars on them (paired differences with standard
     errors over the captures) and every row's means, per scene averaged over the seeds."""
-    ours = mean_of(rows, "default", names, 0)
-    bic = mean_of(rows, "bicubic", names, 0)
+    ours, bic, best, best_nadec = nadec_bars(rows, names, comparisons)
     prev = mean_of(rows, "preview", names, 0)
-    best = min(comparisons, key=lambda m: mean_of(rows, m, names, 0))
     best_sm = min(comparisons, key=lambda m: mean_of(rows, m, names, 2))
     d_bic, se_bic = paired(rows, "default", "bicubic", names, 0)
     d_best, se_best = paired(rows, "default", best, names, 0)
@@ -319,8 +332,8 @@ def check_section(rows, names, comparisons, seeds):
         "|---|---|---|",
         f"| NADEC >= 60 % below bicubic | {100 * ours:.3f} % vs {100 * bic:.3f} %: {100 * (1 - ours / bic):.0f} % below "
         f"(default - bicubic {100 * d_bic:+.3f} +- {100 * se_bic:.3f} points) | {verdict(ours <= 0.4 * bic)} |",
-        f"| NADEC below every comparison method | best comparison `{best}` {100 * mean_of(rows, best, names, 0):.3f} % "
-        f"(default - {best} {100 * d_best:+.3f} +- {100 * se_best:.3f} points) | {verdict(ours < mean_of(rows, best, names, 0))} |",
+        f"| NADEC below every comparison method | best comparison `{best}` {100 * best_nadec:.3f} % "
+        f"(default - {best} {100 * d_best:+.3f} +- {100 * se_best:.3f} points) | {verdict(ours < best_nadec)} |",
         f"| RMSE smooth <= best comparison | {100 * mean_of(rows, 'default', names, 2):.2f} cm vs `{best_sm}` "
         f"{100 * mean_of(rows, best_sm, names, 2):.2f} cm (default - {best_sm} {100 * d_sm:+.2f} +- {100 * se_sm:.2f} cm) "
         f"| {verdict(mean_of(rows, 'default', names, 2) <= mean_of(rows, best_sm, names, 2))} |",
@@ -636,21 +649,15 @@ def main(argv=None) -> int:
     names = [s.name for s in primary]
     fl = floors(primary, {n: rows["default"][n][2] for n in names})
     rows_noisy = evaluate(noisy, comparisons, {"paper": VARIANTS["paper"], "default": {}}) if noisy else {}
+    cap_cmp = [m for m in CAPTURE_METHODS if m in comparisons]
     rows_seeds, seed_names = {}, []
     if args.seeds:
-        log(f"quality: re-simulated with seeds {args.seeds}")
-        extra = resimulate(primary, args.seeds)
-        seed_names = [s.name for s in extra]
-        rows_seeds = evaluate(extra, [m for m in CAPTURE_METHODS if m in comparisons],
-                              {k: VARIANTS[k] for k in SEED_VARIANTS})
-
+        rows_seeds, seed_names = recaptured(primary, args.seeds, cap_cmp, {k: VARIANTS[k] for k in SEED_VARIANTS},
+                                            "re-simulated")
     rows_check, check_names = {}, []
     if args.check_seeds:
-        log(f"quality: check captures, seeds {args.check_seeds}")
-        extra = resimulate(primary, args.check_seeds)
-        check_names = [s.name for s in extra]
-        rows_check = evaluate(extra, [m for m in CAPTURE_METHODS if m in comparisons],
-                              {k: VARIANTS[k] for k in CHECK_VARIANTS})
+        rows_check, check_names = recaptured(primary, args.check_seeds, cap_cmp,
+                                             {k: VARIANTS[k] for k in CHECK_VARIANTS}, "check captures")
 
     # ---- bars
     bic = mean_of(rows, "bicubic", names, 0)
@@ -763,24 +770,19 @@ def main(argv=None) -> int:
                "mixed at the edges too, linearly in disparity rather than as phasors):", "",
                quality_table(rows_noisy, nn, comparisons, {"paper": 0, "default": 0}), ""]
     if rows_seeds:
-        cm = [m for m in CAPTURE_METHODS if m in comparisons]
         md += [f"Re-simulated ToF captures (noise seeds {', '.join(map(str, args.seeds))}): the same scenes with new "
                "noise. The graph surface's settings (`graph_iterations=2`, `graph_tolerance=2`) were chosen on the primary "
                "scenes above, so these rows are the check on independent noise for them; the graph's colour term "
                "(`colour_sigma=8`) and the 4 SLIC iterations were chosen looking at these rows too (a setting had to "
                "help or be neutral on all three sets), so for those two they are a second set, not an unseen one:", "",
-               quality_table(rows_seeds, seed_names, cm, SEED_VARIANTS), ""]
+               quality_table(rows_seeds, seed_names, cap_cmp, SEED_VARIANTS), ""]
     if rows_check:
-        cbic = mean_of(rows_check, "bicubic", check_names, 0)
-        cours = mean_of(rows_check, "default", check_names, 0)
-        cbest = min((m for m in CAPTURE_METHODS if m in comparisons), key=lambda m: mean_of(rows_check, m, check_names, 0))
+        cours, cbic, cbest, cbest_nadec = nadec_bars(rows_check, check_names, cap_cmp)
         at = next(i for i, line in enumerate(md) if line.startswith("| NADEC below every comparison")) + 1
         md.insert(at, f"| (both NADEC bars on the check captures, below) | {100 * cours:.3f} % vs bicubic {100 * cbic:.3f} % "
-                      f"({100 * (1 - cours / cbic):.0f} % below); best comparison `{cbest}` "
-                      f"{100 * mean_of(rows_check, cbest, check_names, 0):.3f} % | "
-                      f"{verdict(cours <= 0.4 * cbic and cours < mean_of(rows_check, cbest, check_names, 0))} |")
-        md += [check_section(rows_check, check_names, [m for m in CAPTURE_METHODS if m in comparisons],
-                             args.check_seeds), ""]
+                      f"({100 * (1 - cours / cbic):.0f} % below); best comparison `{cbest}` {100 * cbest_nadec:.3f} % | "
+                      f"{verdict(cours <= 0.4 * cbic and cours < cbest_nadec)} |")
+        md += [check_section(rows_check, check_names, cap_cmp, args.check_seeds), ""]
     md += [
         "## Speed (1920x1080 RGB + 160x90 ToF, in memory)",
         "",
